@@ -1,0 +1,424 @@
+"""Validated run configuration: the TOML tables of SPEC §7, defaults of SPEC §3.
+
+Units (see :mod:`tribocell.units`): lengths µm, moduli and pressures MPa, velocity m/s
+(= µm/µs), density kg/m³ (converted by :func:`tribocell.units.density_to_internal`).
+
+Every model forbids unknown keys and is immutable; ``Config()`` is the default cell.
+Validation is strict about types (a string or a bool where a number belongs is an
+error, not a silent conversion) and happens entirely before any computation.
+
+Two coordinates the core relies on, fixed here:
+
+* particle centre: ``x = W/2 · (1 + alpha)`` (alpha = ±1 on the lateral boundaries),
+  ``y = PARTICLE_BASE_HEIGHT + shift`` above the master's mean contact line;
+* texture amplitude ``A = √2 · rms`` about the body's mean contact line.
+"""
+
+from __future__ import annotations
+
+import math
+import tomllib
+import typing
+from collections.abc import Iterable, Mapping, Sequence
+from pathlib import Path
+from typing import Annotated, Any, ClassVar, Literal
+
+import tomli_w
+from pydantic import AfterValidator, BaseModel, ConfigDict, Field, ValidationError, model_validator
+
+#: µm, default height of the particle centre above the master's mean contact line
+PARTICLE_BASE_HEIGHT = 0.3
+#: default particle size: volume fraction of the default master cell (W = 1, H = 0.6)
+DEFAULT_VF = 0.25
+#: µm, radius of the default particle; kept when W or H change unless vf is given
+DEFAULT_PARTICLE_RADIUS = math.sqrt(DEFAULT_VF * 1.0 * 0.6 / math.pi)
+#: reference cell and meshes for the element-scaling rule of :meth:`Config.resolve`
+REFERENCE_WIDTH = 1.0
+REFERENCE_HEIGHT = 0.6
+DEFAULT_ELEMENTS = {"slave": (4, 3), "master": (45, 27)}
+
+Material = Literal["ogden_type", "neo_hookean"]
+Positive = Annotated[float, Field(gt=0)]
+NonNegative = Annotated[float, Field(ge=0)]
+Count = Annotated[int, Field(ge=1)]
+# TOML gives arrays as lists: the one place where a list is coerced (to a tuple)
+Elements = Annotated[tuple[Count, Count] | None, Field(strict=False)]
+
+
+class ConfigError(ValueError):
+    """A config that cannot be used; the message names every bad key."""
+
+
+class _Model(BaseModel):
+    model_config = ConfigDict(extra="forbid", strict=True, frozen=True, allow_inf_nan=False)
+
+
+class Texture(_Model):
+    """Periodic profile of a body's contact surface (period = cell width)."""
+
+    rms: NonNegative = 0.0  # µm; amplitude √2·rms; 0 = flat
+    kind: Literal["sinusoid"] = "sinusoid"
+
+    @property
+    def amplitude(self) -> float:
+        """µm, half the peak-to-valley height of the sinusoid."""
+        return math.sqrt(2.0) * self.rms
+
+
+class Particle(_Model):
+    """Circular inclusion perfectly bonded to the master matrix."""
+
+    mr: Positive  # G_particle / G_master; K/G as the matrix's bulk_ratio
+    alpha: Annotated[float, Field(ge=-1, le=1)] = 0.0  # x = W/2 (1 + alpha)
+    shift: float = 0.0  # µm, d; > 0 moves the centre away from the interface
+    vf: Annotated[float, Field(gt=0, lt=1)] | None = None  # area fraction πr²/(W·H)
+    radius: Positive | None = None  # µm
+    material: Material | None = None  # None: as the master matrix
+
+    @model_validator(mode="after")
+    def _one_size(self) -> Particle:
+        if self.vf is not None and self.radius is not None:
+            raise ValueError("give vf or radius, not both")
+        return self
+
+    def radius_in(self, width: float, height: float) -> float:
+        """µm, the radius in a master cell of ``width`` × ``height`` µm."""
+        if self.radius is not None:
+            return self.radius
+        if self.vf is not None:
+            return math.sqrt(self.vf * width * height / math.pi)
+        return DEFAULT_PARTICLE_RADIUS
+
+    def centre(self, width: float) -> tuple[float, float]:
+        """µm, (x, y) with y above the master's mean contact line (before wrapping)."""
+        return 0.5 * width * (1.0 + self.alpha), PARTICLE_BASE_HEIGHT + self.shift
+
+
+def _above_two_thirds(k_over_g: float) -> float:
+    if not k_over_g > 2 / 3:
+        raise ValueError("must be > 2/3 (K/G ≤ 2/3 makes the Lamé λ = K − 2G/3 ≤ 0)")
+    return k_over_g
+
+
+class Body(_Model):
+    """One body of the cell; ``height`` is measured from its texture mean line."""
+
+    height: Positive = 0.6  # µm
+    shear_modulus: Positive  # MPa, small-strain G
+    bulk_ratio: Annotated[float, AfterValidator(_above_two_thirds)] = 12.0  # K/G
+    material: Material = "ogden_type"
+    elements: Elements = None  # [vertical, horizontal]; None: scaled default
+    texture: Texture = Texture()
+
+    _name: ClassVar[str] = "body"
+
+    @model_validator(mode="after")
+    def _texture_fits(self) -> Body:
+        amplitude = self.texture.amplitude
+        if amplitude >= self.height:
+            n = self._name
+            raise ValueError(
+                f"{n}.texture.rms = {self.texture.rms:g} µm: amplitude √2·rms = {amplitude:.3g} µm"
+                f" must be below {n}.height = {self.height:g} µm"
+                f" (allowed 0 ≤ rms < {self.height / math.sqrt(2.0):.3g})"
+            )
+        return self
+
+
+class Slave(Body):
+    """Lower, stiffer body; bottom fixed, top textured (SPEC §2)."""
+
+    shear_modulus: Positive = 5.0
+    texture: Texture = Texture(rms=0.3)
+    _name: ClassVar[str] = "slave"
+
+
+class Master(Body):
+    """Upper, softer body; top driven by the plate, may hold particles."""
+
+    shear_modulus: Positive = 0.625
+    texture: Texture = Texture(rms=0.0)
+    _name: ClassVar[str] = "master"
+    particle: Particle | None = None
+    particles: list[Particle] = []
+
+    @model_validator(mode="after")
+    def _one_particle_form(self) -> Master:
+        if self.particle is not None and self.particles:
+            raise ValueError("give master.particle or [[master.particles]], not both")
+        return self
+
+    @property
+    def all_particles(self) -> list[Particle]:
+        """The particles of the cell, whichever form the config used."""
+        return [self.particle] if self.particle is not None else list(self.particles)
+
+
+class Cell(_Model):
+    width: Positive = 1.0  # µm, W = texture period
+
+
+class Loading(_Model):
+    pressure: Positive = 1.0  # MPa, p̄
+    velocity: Positive = 10.0  # m/s = µm/µs, v̄; T = W / v̄
+    passes: Positive = 3.0  # sliding distance in periods W
+    steps_per_pass: Annotated[int, Field(ge=4)] | None = None  # None: solver.steps_per_pass
+    top: Literal["rigid", "traction"] = "rigid"
+    ramp_steps: Count = 8  # pressure-ramp steps before sliding
+    direction: Literal[1, -1] = 1  # +1 slides to the right, −1 to the left
+
+
+class Interface(_Model):
+    mu: Annotated[float, Field(ge=0, le=2)] = 0.1  # microscopic Coulomb coefficient
+
+
+class Dynamics(_Model):
+    density: Positive | None = None  # kg/m³; None = quasi-static
+    fallback: bool = True  # may the solver fall back to inertia where quasi-static fails
+
+
+class Solver(_Model):
+    degree: Annotated[int, Field(ge=2, le=4)] = 2  # B-spline degree
+    steps_per_pass: Annotated[int, Field(ge=4)] = 48
+    penalty: Positive = 100.0  # ε_N = penalty · G_master / element size
+    penalty_tangent: Positive = 100.0  # ε_T likewise
+    newton_tol: Annotated[float, Field(gt=0, le=1e-2)] = 1e-8  # relative residual
+    max_newton: Count = 30
+    aug_tol: Positive = 1e-4  # relative change of the multipliers
+    max_augmentations: Count = 30
+    min_step: Annotated[float, Field(gt=0, lt=1)] = 1e-4  # fraction of the base step
+    contact_points: Annotated[int, Field(ge=1, le=12)] = 4  # Gauss points per element
+    store_fields: bool = False
+
+
+class Config(_Model):
+    """A whole run. ``Config()`` is the default cell of SPEC §3."""
+
+    cell: Cell = Cell()
+    loading: Loading = Loading()
+    interface: Interface = Interface()
+    slave: Slave = Slave()
+    master: Master = Master()
+    dynamics: Dynamics = Dynamics()
+    solver: Solver = Solver()
+
+    @model_validator(mode="after")
+    def _geometry_fits(self) -> Config:
+        problems = _particle_problems(self.master, self.cell.width)
+        if problems:
+            raise ValueError("\n".join(problems))
+        return self
+
+    @property
+    def period(self) -> float:
+        """µs, T = W / v̄ (velocity in m/s = µm/µs)."""
+        return self.cell.width / self.loading.velocity
+
+    def resolve(self) -> Config:
+        """A copy with every default that depends on other keys filled in.
+
+        * ``elements`` not given: the reference meshes (slave [4, 3], master [45, 27]
+          at W = 1, H = 0.6) scaled so the element size stays:
+          vertical = max(1, round(nv0 · H / 0.6)), horizontal = max(1, round(nh0 · W / 1)),
+          rounding halves up. Given elements are used as is.
+        * ``loading.steps_per_pass`` not given: ``solver.steps_per_pass``.
+        * particle size not given: ``radius = DEFAULT_PARTICLE_RADIUS`` (VF 0.25 of the
+          default cell), so the size stays fixed when W or H change (SPEC §2);
+          particle material not given: the master's.
+
+        Idempotent: resolving a resolved config changes nothing.
+        """
+        data = self.model_dump()
+        width = self.cell.width
+        for name in ("slave", "master"):
+            body = data[name]
+            if body["elements"] is None:
+                nv0, nh0 = DEFAULT_ELEMENTS[name]
+                body["elements"] = (
+                    max(1, _round_half_up(nv0 * body["height"] / REFERENCE_HEIGHT)),
+                    max(1, _round_half_up(nh0 * width / REFERENCE_WIDTH)),
+                )
+        if data["loading"]["steps_per_pass"] is None:
+            data["loading"]["steps_per_pass"] = self.solver.steps_per_pass
+        master = data["master"]
+        for p in ([master["particle"]] if master["particle"] else []) + master["particles"]:
+            if p["vf"] is None and p["radius"] is None:
+                p["radius"] = DEFAULT_PARTICLE_RADIUS
+            if p["material"] is None:
+                p["material"] = master["material"]
+        return config_from_dict(data)
+
+    def with_overrides(self, overrides: Mapping[str, Any] | Iterable[str]) -> Config:
+        """A new config with dotted-key overrides applied (see :func:`apply_overrides`)."""
+        data = self.model_dump(mode="json", exclude_none=True)
+        return config_from_dict(apply_overrides(data, overrides))
+
+    def to_toml(self) -> str:
+        """TOML text of every key (None values omitted); reads back equal."""
+        return tomli_w.dumps(self.model_dump(mode="json", exclude_none=True))
+
+    @classmethod
+    def from_toml(cls, text: str) -> Config:
+        try:
+            data = tomllib.loads(text)
+        except tomllib.TOMLDecodeError as exc:
+            raise ConfigError(f"invalid TOML: {exc}") from None
+        return config_from_dict(data)
+
+
+def _round_half_up(x: float) -> int:
+    return int(math.floor(x + 0.5))
+
+
+def _particle_problems(master: Master, width: float) -> list[str]:
+    """The particles must lie inside the master and must not overlap."""
+    problems = []
+    many = master.particle is None
+    circles = []
+    for i, p in enumerate(master.all_particles):
+        key = f"master.particles[{i}]" if many else "master.particle"
+        r = p.radius_in(width, master.height)
+        x, y = p.centre(width)
+        low, high = master.texture.amplitude + r, master.height - r
+        if not low < y < high:
+            problems.append(
+                f"{key}: the circle (radius {r:.4g} µm, centre {y:.4g} µm above the mean"
+                f" contact line = {PARTICLE_BASE_HEIGHT:g} + shift) must lie inside the"
+                f" master, between its texture crest at {master.texture.amplitude:.4g} µm"
+                f" and its top at master.height = {master.height:g} µm"
+                + (
+                    f" (allowed {low - PARTICLE_BASE_HEIGHT:.4g} < {key}.shift"
+                    f" < {high - PARTICLE_BASE_HEIGHT:.4g})"
+                    if low < high
+                    else " (the particle is too large for this master: reduce vf or radius)"
+                )
+            )
+        circles.append((key, x, y, r))
+    for i, (ka, xa, ya, ra) in enumerate(circles):
+        for kb, xb, yb, rb in circles[i + 1 :]:
+            dx = (xa - xb) - width * round((xa - xb) / width)  # nearest periodic image
+            if math.hypot(dx, ya - yb) <= ra + rb:
+                problems.append(f"{ka} and {kb} overlap (periodically in x)")
+    return problems
+
+
+# --- loading and overriding -------------------------------------------------------
+
+
+def parse_value(text: str) -> Any:
+    """A TOML value (``0.2``, ``[8, 6]``, ``"x"``, ``true``), else the bare string."""
+    try:
+        return tomllib.loads(f"v = {text}")["v"]
+    except tomllib.TOMLDecodeError:
+        return text.strip()
+
+
+def _check_key(key: str) -> None:
+    """Raise ConfigError unless ``key`` is a dotted path into :class:`Config`."""
+    model: type[BaseModel] | None = Config
+    parts = key.split(".")
+    for depth, part in enumerate(parts):
+        if model is None:
+            table = ".".join(parts[:depth])
+            raise ConfigError(f"unknown config key {key!r}: {table!r} is not a table")
+        if part not in model.model_fields:
+            table = ".".join(parts[:depth]) or "the top level"
+            known = ", ".join(model.model_fields)
+            raise ConfigError(f"unknown config key {key!r} (keys of {table}: {known})")
+        model = _submodel(model.model_fields[part].annotation)
+
+
+def _submodel(annotation: Any) -> type[BaseModel] | None:
+    candidates = typing.get_args(annotation) or (annotation,)
+    for c in candidates:
+        if isinstance(c, type) and issubclass(c, BaseModel):
+            return c
+    return None
+
+
+def apply_overrides(data: dict, overrides: Mapping[str, Any] | Iterable[str]) -> dict:
+    """Return a copy of the raw config dict with dotted-key overrides applied.
+
+    ``overrides`` is a mapping ``{"interface.mu": 0.2}`` (values as Python objects, as
+    in a study file's ``[set]`` table) or strings ``"interface.mu=0.2"`` whose values
+    are parsed by :func:`parse_value`. A key that is not in the model is an error.
+    """
+    if isinstance(overrides, Mapping):
+        pairs = list(overrides.items())
+    else:
+        pairs = []
+        for item in overrides:
+            key, sep, value = item.partition("=")
+            if not sep or not key.strip():
+                raise ConfigError(f"override {item!r} is not of the form dotted.key=VALUE")
+            pairs.append((key.strip(), parse_value(value)))
+    unknown = []
+    for key, _ in pairs:
+        try:
+            _check_key(key)
+        except ConfigError as exc:
+            unknown.append(str(exc))
+    if unknown:
+        raise ConfigError("\n".join(unknown))
+    out = _deep_copy(data)
+    for key, value in pairs:
+        *tables, last = key.split(".")
+        node = out
+        for t in tables:
+            child = node.get(t)
+            if not isinstance(child, dict):
+                child = node[t] = {}
+            node = child
+        node[last] = value
+    return out
+
+
+def _deep_copy(d: Any) -> Any:
+    if isinstance(d, dict):
+        return {k: _deep_copy(v) for k, v in d.items()}
+    if isinstance(d, list):
+        return [_deep_copy(v) for v in d]
+    return d
+
+
+def _format_errors(exc: ValidationError) -> str:
+    lines = []
+    for err in exc.errors():
+        key = ""
+        for part in err["loc"]:
+            key += f"[{part}]" if isinstance(part, int) else (f".{part}" if key else part)
+        msg = err["msg"].removeprefix("Value error, ")
+        if err["type"] == "extra_forbidden":
+            msg = "unknown key"
+        value = err.get("input")
+        for line in msg.splitlines():
+            got = "" if isinstance(value, dict) else f" (got {value!r})"
+            named = not key or line.startswith(key)
+            lines.append(f"  {line}{got}" if named else f"  {key}: {line}{got}")
+    return "invalid config:\n" + "\n".join(lines)
+
+
+def config_from_dict(data: Mapping[str, Any]) -> Config:
+    """Validate a raw (TOML-shaped) dict; raises :class:`ConfigError`."""
+    try:
+        return Config.model_validate(dict(data))
+    except ValidationError as exc:
+        raise ConfigError(_format_errors(exc)) from None
+
+
+def load_config(path: str | Path | None = None, overrides: Sequence[str] = ()) -> Config:
+    """Read a TOML config (None: the default cell) and apply ``--set`` overrides.
+
+    Overrides act on the raw dict before validation, so one validation reports every
+    problem of the final config. Raises :class:`ConfigError`.
+    """
+    data: dict = {}
+    if path is not None:
+        path = Path(path)
+        try:
+            data = tomllib.loads(path.read_text(encoding="utf-8"))
+        except OSError as exc:
+            raise ConfigError(f"cannot read config {str(path)!r}: {exc.strerror}") from None
+        except tomllib.TOMLDecodeError as exc:
+            raise ConfigError(f"invalid TOML in {str(path)!r}: {exc}") from None
+    return config_from_dict(apply_overrides(data, overrides))

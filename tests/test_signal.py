@@ -1,0 +1,83 @@
+"""Signal metrics on synthetic signals."""
+
+import math
+
+import numpy as np
+import pytest
+
+from tribocell.signal import afc, p2p, steady_mask, steady_start
+
+
+def test_steady_rule():
+    t = np.array([0, 0, 0.5, 0.999999999999, 1.0, 2.0, 3.0])
+    sliding = np.array([False, False, True, True, True, True, True])
+    assert steady_mask(t, sliding, 3).tolist() == [False, False, False, True, True, True, True]
+    assert steady_start(2) == 1.0
+    assert steady_start(1.5) == 0.75
+    t1 = np.linspace(0, 1, 11)
+    assert steady_mask(t1, np.ones(11, bool), 1)[t1 >= 0.5].all()
+    assert not steady_mask(t1, np.ones(11, bool), 1)[t1 < 0.499].any()
+    # ramp steps never count, even at t/T above the threshold
+    assert not steady_mask([2.0], [False], 3).any()
+
+
+def _half_period_pattern(periods):
+    """Non-uniform sampling whose pattern repeats every half period."""
+    pattern = np.array([0.0, 0.01, 0.03, 0.1, 0.22, 0.3, 0.41, 0.47])
+    return np.concatenate([pattern + k / 2 for k in range(2 * periods)] + [[periods]])
+
+
+def test_afc_of_sine_over_whole_periods_nonuniform():
+    t = 1.0 + _half_period_pattern(2)
+    c, a = 0.13, 0.05
+    f = c + a * np.sin(2 * np.pi * t + 0.7)
+    assert abs(afc(t, f, np.ones_like(t, bool)) - c) < 1e-12
+
+
+def test_afc_is_exact_for_piecewise_linear_nonuniform():
+    rng = np.random.default_rng(0)
+    t = np.sort(np.concatenate([[1.0, 3.0], rng.uniform(1, 3, 200)]))
+    f = 0.2 + 0.1 * (t - 2.0)  # mean over [1, 3] is 0.2
+    assert abs(afc(t, f, np.ones_like(t, bool)) - 0.2) < 1e-12
+    # a plain sample mean would be biased by the clustering: the trapezoid is not
+    t2 = np.concatenate([np.linspace(1, 1.1, 100), [3.0]])
+    g = t2.copy()
+    assert abs(afc(t2, g, np.ones_like(t2, bool)) - 2.0) < 1e-12
+    assert abs(np.mean(g) - 2.0) > 0.5
+
+
+def test_afc_sine_generic_nonuniform_converges():
+    rng = np.random.default_rng(1)
+    t = np.sort(np.concatenate([[1.0, 3.0], rng.uniform(1, 3, 2000)]))
+    f = 0.1 + 0.04 * np.sin(2 * np.pi * t)
+    assert abs(afc(t, f, np.ones_like(t, bool)) - 0.1) < 1e-5
+
+
+def test_afc_uses_only_masked_steps():
+    t = np.linspace(0, 3, 301)
+    f = np.where(t < 1, 5.0, 0.1)
+    mask = steady_mask(t, np.ones_like(t, bool), 3)
+    assert abs(afc(t, f, mask) - 0.1) < 1e-12
+
+
+def test_p2p_of_sine():
+    a = 0.05
+    t = np.linspace(1, 3, 97)
+    f = 0.1 + a * np.sin(2 * np.pi * t)
+    h = t[1] - t[0]
+    value = p2p(f, np.ones_like(t, bool))
+    assert value <= 2 * a + 1e-15
+    assert value >= 2 * a * math.cos(np.pi * h) - 1e-15  # sampling misses the peaks by ≤ h/2
+
+
+def test_empty_and_single():
+    assert math.isnan(afc([0.0, 1.0], [1.0, 2.0], [False, False]))
+    assert math.isnan(p2p([1.0, 2.0], [False, False]))
+    assert afc([1.0, 2.0], [0.3, 0.5], [False, True]) == 0.5
+    assert p2p([0.3], [True]) == 0.0
+
+
+@pytest.mark.parametrize("passes", [0.5, 1.0, 1.9, 2.0, 3.0])
+def test_window_is_nonempty_for_any_passes(passes):
+    t = np.linspace(0, passes, 65)
+    assert steady_mask(t, np.ones_like(t, bool), passes).sum() >= 2
