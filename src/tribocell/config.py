@@ -180,8 +180,8 @@ class Dynamics(_Model):
 class Solver(_Model):
     degree: Annotated[int, Field(ge=2, le=4)] = 2  # B-spline degree
     steps_per_pass: Annotated[int, Field(ge=4)] = 48
-    penalty: Positive = 100.0  # ε_N = penalty · G_master / element size
-    penalty_tangent: Positive = 100.0  # ε_T likewise
+    penalty: Positive = 1000.0  # ε_N = penalty · G_master / element size
+    penalty_tangent: Positive = 1000.0  # ε_T likewise
     newton_tol: Annotated[float, Field(gt=0, le=1e-2)] = 1e-8  # relative residual
     max_newton: Count = 30
     aug_tol: Positive = 1e-4  # relative change of the multipliers

@@ -42,6 +42,8 @@ class Result:
     wall_seconds: float = 0.0
     timings: dict[str, float] = field(default_factory=dict)
     snapshots: dict[str, np.ndarray] = field(default_factory=dict)
+    #: solver diagnostics not written per step (e.g. Newton residual histories)
+    diagnostics: dict = field(default_factory=dict)
 
     @property
     def converged(self) -> bool:

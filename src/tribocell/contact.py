@@ -1,0 +1,254 @@
+"""Mortar-type augmented Lagrangian frictional contact (docs/theory.md §5).
+
+Integration side: the master's contact surface (finely meshed, soft); each master
+quadrature point is projected *vertically* onto the smooth deformed slave surface
+(unique while the slave surface stays a graph). The constraint function is the
+vertical gap g = a_y − c_y(ζ) whose gradient is normal to the slave surface, so the
+multiplier force is normal (theory eq. 5.2). Constraints are mortar-weighted per
+master surface control point A (theory eq. 5.3):
+
+    g_A = (1/m_A) ∫ N_A g dΓ₀,   s_A = (1/m_A) ∫ N_A (ζ − ζ_n) dΓ₀,   m_A = ∫ N_A dΓ₀
+
+and enforced by the augmented Lagrangian (Uzawa) method:
+
+    λ_A = ⟨λ̄_A − ε_N g_A⟩₊,
+    t_A = t̄_A + ε_T s_A (stick)  or  μ λ_A κ_A sign(·) (slip),  κ_A = (1/m_A)∫N_A |c'|²/c'_x
+
+(κ converts the vertical-gap multiplier and the ζ-slip conjugate into physical
+normal pressure and shear, so that |t| ≤ μ p holds in physical tractions, eq. 5.5).
+The slave surface is periodic: ζ is unwrapped, so a master point carries its number
+of passed periods with it (large sliding over the slave's periodic images).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .geometry import BodyMesh
+from .spline import gauss_points
+
+
+@dataclass
+class ContactState:
+    """Per-node multipliers and per-point history; all arrays owned by the solver."""
+
+    lam_bar: np.ndarray  # (n_A,) normal multiplier estimates (MPa)
+    t_bar: np.ndarray  # (n_A,) tangential multiplier estimates (MPa·µm)
+    zeta_n: np.ndarray  # (n_q,) slave coordinate of each master point, last converged step
+    zeta: np.ndarray  # (n_q,) current slave coordinate (warm start of the projection)
+    #: (active, stick, sign) held fixed while Newton would otherwise cycle between
+    #: contact states (theory §7.2); None: states follow from the trial values
+    frozen: tuple | None = None
+
+    def copy(self) -> "ContactState":
+        return ContactState(*(a.copy() for a in (self.lam_bar, self.t_bar, self.zeta_n, self.zeta)))
+
+
+@dataclass
+class ContactEval:
+    """Output of :meth:`Contact.evaluate` in the contact dof space (n_c dofs)."""
+
+    f: np.ndarray  # (n_c,) contact forces
+    K: np.ndarray | None  # (n_c, n_c) consistent tangent
+    lam: np.ndarray  # (n_A,) normal multipliers
+    t: np.ndarray  # (n_A,) tangential multipliers
+    g: np.ndarray  # (n_A,) weighted gaps (µm)
+    s: np.ndarray  # (n_A,) weighted ζ-slips since the last step
+    kappa: np.ndarray  # (n_A,)
+    active: np.ndarray  # (n_A,) bool
+    stick: np.ndarray  # (n_A,) bool
+    m: np.ndarray  # (n_A,) mortar weights m_A (µm)
+
+    @property
+    def dissipation(self) -> float:
+        """Frictional work of the step Σ_A m_A t_A s_A (N/m·µm), theory eq. 5.8."""
+        return float(np.sum(self.m * self.t * self.s))
+
+    @property
+    def contact_fraction(self) -> float:
+        return float(np.sum(self.m * self.active) / np.sum(self.m))
+
+
+class Contact:
+    """Contact between the master's bottom surface and the slave's top surface.
+
+    ``dof0_slave``, ``dof0_master`` are the offsets of each body's dofs in the full
+    displacement vector. ``cdofs`` (n_c,) lists the full dofs of the contact space:
+    first the master surface (2 per control point), then the slave surface.
+    """
+
+    def __init__(self, master: BodyMesh, slave: BodyMesh, dof0_master: int, dof0_slave: int,
+                 n_points: int, mu: float, eps_n: float, eps_t: float):
+        self.master, self.slave = master, slave
+        self.mu, self.eps_n, self.eps_t = mu, eps_n, eps_t
+        self.W = master.map.width
+        p = master.bx.degree
+        xq, wq, eq = gauss_points(master.bx.n_elements, n_points)
+        self.xi = xq
+        self.Nm, self.im = master.bx.eval(xq, 0, eq)  # (n_q, p+1)
+        self.A0 = master.map.surface(xq)
+        dA = master.map.surface(xq, 1)
+        self.w = wq * np.hypot(dA[:, 0], dA[:, 1])  # reference arc length weights (µm)
+        self.n_A = master.bx.n_functions
+        self.m = np.zeros(self.n_A)
+        np.add.at(self.m, self.im, self.w[:, None] * self.Nm)
+        self.Wq = self.w[:, None] * self.Nm / self.m[self.im]  # W_qA on (q, a)
+        ms, ss = master.surface_row, slave.surface_row
+        self.n_ms, self.n_ss = len(ms), len(ss)
+        cd = np.empty(2 * (self.n_ms + self.n_ss), np.int64)
+        cd[0 : 2 * self.n_ms : 2] = dof0_master + 2 * ms
+        cd[1 : 2 * self.n_ms : 2] = dof0_master + 2 * ms + 1
+        cd[2 * self.n_ms :: 2] = dof0_slave + 2 * ss
+        cd[2 * self.n_ms + 1 :: 2] = dof0_slave + 2 * ss + 1
+        self.cdofs = cd
+        self.n_c = len(cd)
+        self.p1 = p + 1
+        self.ps1 = slave.bx.degree + 1
+
+    # ------------------------------------------------------------------ state
+    def initial_state(self) -> ContactState:
+        z = self.A0[:, 0] / self.W
+        return ContactState(np.zeros(self.n_A), np.zeros(self.n_A), z.copy(), z.copy())
+
+    # ------------------------------------------------------------ kinematics
+    def _surface_dofs(self, u):
+        uc = u[self.cdofs]
+        um = uc[: 2 * self.n_ms].reshape(-1, 2)
+        us = uc[2 * self.n_ms :].reshape(-1, 2)
+        return um, us
+
+    def _slave_curve(self, zeta, us, upto=2):
+        """c(ζ) and derivatives (list of (n_q, 2)), basis values and indices."""
+        k = np.floor(zeta)
+        frac = zeta - k
+        bx = self.slave.bx
+        e = bx.element_of(frac)
+        out, basis = [], []
+        idx = None
+        for nu in range(upto + 1):
+            M, idx = bx.eval(frac, nu, e)
+            c = self.slave.map.surface(frac, nu) + np.einsum("qb,qbk->qk", M, us[idx])
+            if nu == 0:
+                c[:, 0] += k * self.W
+            out.append(c)
+            basis.append(M)
+        return out, basis, idx
+
+    def project(self, u, state: ContactState, tol=1e-13, maxit=50):
+        """Vertical projection: ζ with c_x(ζ) = a_x for every master point (in place)."""
+        um, us = self._surface_dofs(u)
+        a = self.A0 + np.einsum("qa,qak->qk", self.Nm, um[self.im])
+        zeta = state.zeta
+        for _ in range(maxit):
+            (c, c1), _, _ = self._slave_curve(zeta, us, upto=1)
+            if np.any(c1[:, 0] <= 0):
+                raise FloatingPointError("slave surface folded (c'_x ≤ 0): it is no longer a graph")
+            dz = (c[:, 0] - a[:, 0]) / c1[:, 0]
+            zeta -= dz
+            if np.max(np.abs(dz)) < tol:
+                break
+        else:
+            raise FloatingPointError("vertical projection onto the slave did not converge")
+        return a, um, us
+
+    # ------------------------------------------------------------ evaluation
+    def evaluate(self, u, state: ContactState, want_matrix=True) -> ContactEval:
+        a, um, us = self.project(u, state)
+        zeta = state.zeta
+        (c, c1, c2), (M, M1, _), idx = self._slave_curve(zeta, us, upto=2)
+        nq, p1, ps1 = len(zeta), self.p1, self.ps1
+        L = 2 * (p1 + ps1)
+        # local dof layout: [master a (x,y) ..., slave b (x,y) ...]
+        ldof = np.empty((nq, L), np.int64)
+        ldof[:, 0 : 2 * p1 : 2] = 2 * self.im
+        ldof[:, 1 : 2 * p1 : 2] = 2 * self.im + 1
+        ldof[:, 2 * p1 :: 2] = 2 * self.n_ms + 2 * idx
+        ldof[:, 2 * p1 + 1 :: 2] = 2 * self.n_ms + 2 * idx + 1
+
+        def vec(master_x=None, master_y=None, slave_x=None, slave_y=None):
+            v = np.zeros((nq, L))
+            if master_x is not None:
+                v[:, 0 : 2 * p1 : 2] = master_x
+            if master_y is not None:
+                v[:, 1 : 2 * p1 : 2] = master_y
+            if slave_x is not None:
+                v[:, 2 * p1 :: 2] = slave_x
+            if slave_y is not None:
+                v[:, 2 * p1 + 1 :: 2] = slave_y
+            return v
+
+        dax_m_dcx = vec(master_x=self.Nm, slave_x=-M)  # ∇(a_x − c_x^u)
+        day_m_dcy = vec(master_y=self.Nm, slave_y=-M)  # ∇(a_y − c_y^u)
+        dc1x = vec(slave_x=M1)  # ∇ c'_x^u
+        dc1y = vec(slave_y=M1)  # ∇ c'_y^u
+        cx1, cy1 = c1[:, 0], c1[:, 1]
+        cx2, cy2 = c2[:, 0], c2[:, 1]
+        fp = cy1 / cx1  # slope of the deformed slave surface
+        # eq. 5.6: ζ, g and their first and second derivatives per point
+        Z = dax_m_dcx / cx1[:, None]
+        gq = a[:, 1] - c[:, 1]
+        dg = day_m_dcy - fp[:, None] * dax_m_dcx
+        l2 = cx1**2 + cy1**2
+        kq = l2 / cx1
+        Dcx1 = cx2[:, None] * Z + dc1x
+        Dcy1 = cy2[:, None] * Z + dc1y
+        dk = 2.0 * (cx1[:, None] * Dcx1 + cy1[:, None] * Dcy1) / cx1[:, None] - (l2 / cx1**2)[:, None] * Dcx1
+
+        # nodal (mortar) quantities
+        Wq = self.Wq
+        nA = self.n_A
+        g_A = np.zeros(nA)
+        s_A = np.zeros(nA)
+        k_A = np.zeros(nA)
+        np.add.at(g_A, self.im, Wq * gq[:, None])
+        np.add.at(s_A, self.im, Wq * (zeta - state.zeta_n)[:, None])
+        np.add.at(k_A, self.im, Wq * kq[:, None])
+
+        lam_tr = state.lam_bar - self.eps_n * g_A
+        t_tr = state.t_bar + self.eps_t * s_A
+        if state.frozen is None:
+            active = lam_tr > 0
+            lam = np.where(active, lam_tr, 0.0)
+            limit = self.mu * lam * k_A
+            stick = active & (np.abs(t_tr) <= limit)
+            sgn = np.sign(t_tr)
+        else:
+            active, stick, sgn = state.frozen
+            lam = np.where(active, lam_tr, 0.0)
+            limit = self.mu * lam * k_A
+        slip = active & ~stick
+        t = np.where(stick, t_tr, np.where(slip, limit * sgn, 0.0))
+
+        # force: Σ_A m_A (−λ_A ∇g_A + t_A ∇s_A) = Σ_q w_q (−λ(q) ∇g_q + t(q) ∇ζ_q)
+        lam_q = np.sum(self.Nm * lam[self.im], axis=1)
+        t_q = np.sum(self.Nm * t[self.im], axis=1)
+        f = np.zeros(self.n_c)
+        np.add.at(f, ldof, self.w[:, None] * (-lam_q[:, None] * dg + t_q[:, None] * Z))
+        K = None
+        if want_matrix:
+            n_c = self.n_c
+            # dense nodal gradients (n_A, n_c)
+            def nodal_grad(dq):
+                G = np.zeros((nA, n_c))
+                rows = np.broadcast_to(self.im[:, :, None], (nq, p1, L))
+                cols = np.broadcast_to(ldof[:, None, :], (nq, p1, L))
+                np.add.at(G, (rows, cols), Wq[:, :, None] * dq[:, None, :])
+                return G
+
+            Gg, Gs, Gk = nodal_grad(dg), nodal_grad(Z), nodal_grad(dk)
+            Glam = -self.eps_n * Gg * active[:, None]
+            Gt = np.where(stick[:, None], self.eps_t * Gs, 0.0)
+            Gt += np.where(slip[:, None], self.mu * sgn[:, None] * (k_A[:, None] * Glam + lam[:, None] * Gk), 0.0)
+            mcol = self.m[:, None]
+            K = -(Gg * mcol).T @ Glam + (Gs * mcol).T @ Gt
+            # curvature terms Σ_q w_q (−λ(q) ∇²g_q + t(q) ∇²ζ_q), eq. 5.7
+            Cp = -fp[:, None] * dc1x + dc1y
+            kg = (cy2 * cx1 - cy1 * cx2) / cx1
+            ZZ = Z[:, :, None] * Z[:, None, :]
+            H_g = -kg[:, None, None] * ZZ - Z[:, :, None] * Cp[:, None, :] - Cp[:, :, None] * Z[:, None, :]
+            H_z = -(cx2[:, None, None] * ZZ + dc1x[:, :, None] * Z[:, None, :] + Z[:, :, None] * dc1x[:, None, :]) / cx1[:, None, None]
+            Hq = self.w[:, None, None] * (-lam_q[:, None, None] * H_g + t_q[:, None, None] * H_z)
+            np.add.at(K, (ldof[:, :, None], ldof[:, None, :]), Hq)
+        return ContactEval(f, K, lam, t, g_A, s_A, k_A, active, stick, self.m)

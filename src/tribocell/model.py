@@ -1,0 +1,234 @@
+"""The discrete unit cell: bodies, dof numbering, plate coupling, residual and tangent.
+
+Pure functions of the state: :meth:`Model.evaluate` maps (reduced dofs q, slide U,
+pressure p, contact state) to the residual R and the consistent tangent K
+(docs/theory.md §6–7). The solver owns the state and the step control.
+
+Dof numbering: the full displacement vector holds the slave's dofs first, then the
+master's. The reduced vector q holds the free dofs; the plate (theory §6):
+
+* ``rigid`` top: the master's top control points share one vertical dof V (the last
+  entry of q); their horizontal dofs are prescribed to U. The pressure enters as the
+  force −p̄W conjugate to V.
+* ``traction`` top: the top's horizontal dofs are prescribed to U, its vertical dofs are
+  free and carry the dead load −p̄ ∫N_i dx.
+
+The slave's bottom is fixed. Several full dofs map to one reduced dof (V), so
+assembling straight into the reduced CSR pattern computes Tᵀ K T without forming T.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.sparse as sp
+
+from .bulk import assemble_bulk, scatter
+from .contact import Contact, ContactEval, ContactState
+from .geometry import BodyMap, BodyMesh, build_mesh
+from .materials import MODELS
+from .texture import FourierProfile
+
+
+@dataclass
+class Body:
+    mesh: BodyMesh
+    dof0: int
+    model: int
+    Kq: np.ndarray
+    Gq: np.ndarray
+
+    @property
+    def n_dofs(self) -> int:
+        return 2 * self.mesh.n_cp
+
+
+@dataclass
+class Evaluation:
+    R: np.ndarray
+    K: sp.csr_matrix | None
+    contact: ContactEval
+    fx: float  # N/m, horizontal force on the master top
+    fy: float  # N/m, compressive normal force on the master top
+    jmin: float
+    energy: float
+
+
+def body_maps(cfg) -> tuple[BodyMap, BodyMap]:
+    """(slave, master) exact maps of a resolved config (textures as in SPEC §2)."""
+    W = cfg.cell.width
+    hs = FourierProfile.sinusoid(cfg.slave.texture.rms, W, peak_up=True)
+    hm = FourierProfile.sinusoid(cfg.master.texture.rms, W, peak_up=False)
+    offset = hs.extremes()[1] - hm.extremes()[0]
+    return (BodyMap(W, cfg.slave.height, hs, True),
+            BodyMap(W, cfg.master.height, hm, False, offset=offset))
+
+
+class Model:
+    """Discretized unit cell of a resolved :class:`tribocell.config.Config`."""
+
+    def __init__(self, cfg, top: str | None = None, phase_fn=None):
+        self.cfg = cfg
+        self.top = top or cfg.loading.top
+        p = cfg.solver.degree
+        smap, mmap = body_maps(cfg)
+        self.W = cfg.cell.width
+        slave_mesh = build_mesh(smap, tuple(cfg.slave.elements), p, p + 3)
+        master_mesh = build_mesh(mmap, tuple(cfg.master.elements), p, p + 1)
+        self.slave = self._body(slave_mesh, 0, cfg.slave)
+        self.master = self._body(master_mesh, self.slave.n_dofs, cfg.master)
+        if phase_fn is not None:  # heterogeneous master: moduli per quadrature point
+            self.master.Kq, self.master.Gq = phase_fn(master_mesh)
+        self.n_full = self.slave.n_dofs + self.master.n_dofs
+        h_m = self.W / cfg.master.elements[1]
+        G_m = cfg.master.shear_modulus
+        self.eps_n = cfg.solver.penalty * G_m / h_m
+        self.eps_t = cfg.solver.penalty_tangent * G_m / h_m * self.W**2
+        self.contact = Contact(master_mesh, slave_mesh, self.master.dof0, self.slave.dof0,
+                               cfg.solver.contact_points, cfg.interface.mu, self.eps_n, self.eps_t)
+        self._number_dofs()
+        self._build_pattern()
+        self.timings = {"bulk": 0.0, "contact": 0.0}
+
+    @staticmethod
+    def _body(mesh, dof0, bcfg):
+        K = bcfg.bulk_ratio * bcfg.shear_modulus
+        shape = mesh.wdet.shape
+        return Body(mesh, dof0, MODELS[bcfg.material], np.full(shape, K), np.full(shape, bcfg.shear_modulus))
+
+    # ------------------------------------------------------------ numbering
+    def _number_dofs(self):
+        eq = np.zeros(self.n_full, np.int64)
+        s, m = self.slave, self.master
+        bottom = s.dof0 + 2 * s.mesh.far_row
+        eq[bottom] = -1
+        eq[bottom + 1] = -1
+        top = m.dof0 + 2 * m.mesh.far_row
+        self.top_x, self.top_y = top, top + 1
+        eq[self.top_x] = -1
+        if self.top == "rigid":
+            eq[self.top_y] = -2  # numbered last, all to one dof
+        elif self.top != "traction":
+            raise ValueError(f"loading.top must be 'rigid' or 'traction', got {self.top!r}")
+        free = eq == 0
+        eq[free] = np.arange(free.sum())
+        n = int(free.sum())
+        if self.top == "rigid":
+            eq[self.top_y] = n
+            self.v_dof = n
+            n += 1
+        else:
+            self.v_dof = None
+        self.eq = eq
+        self.n = n
+        # consistent nodal loads of a unit pressure on the flat top (per control point)
+        bx = m.mesh.bx
+        from .spline import gauss_points
+
+        xq, wq, eq_el = gauss_points(bx.n_elements, bx.degree + 1)
+        Nq, iq = bx.eval(xq, 0, eq_el)
+        load = np.zeros(bx.n_functions)
+        np.add.at(load, iq, wq[:, None] * Nq * self.W)
+        self.f_ext_unit = np.zeros(n)  # reduced external force per unit pressure (downward)
+        np.add.at(self.f_ext_unit, eq[self.top_y], -load)
+
+    def _element_eqs(self, body):
+        d = body.dof0 + 2 * body.mesh.conn  # (n_el, n_loc)
+        dofs = np.stack([d, d + 1], axis=-1).reshape(d.shape[0], -1)
+        return self.eq[dofs]
+
+    def _build_pattern(self):
+        n = self.n
+        keys = []
+        self._bulk_eqs = []
+        for body in (self.slave, self.master):
+            e = self._element_eqs(body)
+            self._bulk_eqs.append(e)
+            r = np.broadcast_to(e[:, :, None], e.shape + (e.shape[1],))
+            c = np.broadcast_to(e[:, None, :], e.shape + (e.shape[1],))
+            ok = (r >= 0) & (c >= 0)
+            keys.append((r * n + c)[ok])
+        ceq = self.eq[self.contact.cdofs]
+        self.contact_eq = ceq
+        r, c = np.meshgrid(ceq, ceq, indexing="ij")
+        ok = (r >= 0) & (c >= 0)
+        keys.append((r * n + c)[ok])
+        keys.append(np.arange(n) * n + np.arange(n))  # keep the diagonal
+        ukeys = np.unique(np.concatenate(keys))
+        rows, cols = ukeys // n, ukeys % n
+        self.indices = cols.astype(np.int32)
+        self.indptr = np.zeros(n + 1, np.int32)
+        np.cumsum(np.bincount(rows, minlength=n), out=self.indptr[1:])
+        self.nnz = len(ukeys)
+
+        def slots(r, c):
+            k = r * n + c
+            s = np.searchsorted(ukeys, k)
+            return np.where((r >= 0) & (c >= 0), s, -1).astype(np.int64)
+
+        self._bulk_slots = []
+        for e in self._bulk_eqs:
+            self._bulk_slots.append(slots(e[:, :, None], e[:, None, :]))
+        rr, cc = np.meshgrid(ceq, ceq, indexing="ij")
+        self._contact_slots = slots(rr, cc)
+        self._contact_ok = self._contact_slots >= 0
+        self.diag_slots = slots(np.arange(n), np.arange(n))
+
+    # ------------------------------------------------------------ maps
+    def expand(self, q: np.ndarray, U: float) -> np.ndarray:
+        """Full displacement vector from reduced dofs q and slide U."""
+        u = np.zeros(self.n_full)
+        free = self.eq >= 0
+        u[free] = q[self.eq[free]]
+        u[self.top_x] = U
+        return u
+
+    def reduce(self, u: np.ndarray) -> np.ndarray:
+        """Reduced dofs of a full displacement vector (V = mean top displacement)."""
+        q = np.zeros(self.n)
+        free = self.eq >= 0
+        q[self.eq[free]] = u[free]
+        if self.v_dof is not None:
+            q[self.v_dof] = u[self.top_y].mean()
+        return q
+
+    def normal_disp(self, q: np.ndarray) -> float:
+        """V: vertical displacement of the master top (mean for a traction top), µm."""
+        if self.v_dof is not None:
+            return float(q[self.v_dof])
+        return float(np.mean(q[self.eq[self.top_y]]))
+
+    def initial_state(self) -> ContactState:
+        return self.contact.initial_state()
+
+    # ------------------------------------------------------------ evaluation
+    def evaluate(self, q, U, pressure, cstate: ContactState, want_matrix=True) -> Evaluation:
+        u = self.expand(q, U)
+        t0 = time.perf_counter()
+        f = np.zeros(self.n_full)
+        data = np.zeros(self.nnz) if want_matrix else None
+        energy, jmin = 0.0, np.inf
+        for body, slots in zip((self.slave, self.master), self._bulk_slots):
+            n_el, n_loc = body.mesh.conn.shape
+            ke = np.empty((n_el, 2 * n_loc, 2 * n_loc) if want_matrix else (1, 1, 1))
+            e, j = assemble_bulk(u, body.mesh.conn, body.mesh.dNdX, body.mesh.wdet, body.model,
+                                 body.Kq, body.Gq, body.dof0, want_matrix, f, ke)
+            energy += e
+            jmin = min(jmin, j)
+            if want_matrix:
+                scatter(ke, slots, data)
+        t1 = time.perf_counter()
+        cev = self.contact.evaluate(u, cstate, want_matrix)
+        f[self.contact.cdofs] += cev.f
+        if want_matrix:
+            np.add.at(data, self._contact_slots[self._contact_ok], cev.K[self._contact_ok])
+        self.timings["bulk"] += t1 - t0
+        self.timings["contact"] += time.perf_counter() - t1
+        free = self.eq >= 0
+        R = np.bincount(self.eq[free], weights=f[free], minlength=self.n) - pressure * self.f_ext_unit
+        K = sp.csr_matrix((data, self.indices, self.indptr), shape=(self.n, self.n)) if want_matrix else None
+        fx = float(np.sum(f[self.top_x]))
+        fy = float(-np.sum(f[self.top_y]))
+        return Evaluation(R, K, cev, fx, fy, jmin, energy)

@@ -1,0 +1,372 @@
+"""Newton's method, augmented Lagrangian (Uzawa) loop and step control (docs/theory.md §7).
+
+Every load step either converges — inner Newton to ``solver.newton_tol`` and outer
+augmentations to ``solver.aug_tol`` — or is cut back; nothing is accepted silently.
+A step that cannot be passed even at the minimum step raises :class:`SolverFailure`,
+and the caller keeps the history up to the last converged step.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .linsolve import LinearSolver
+from .model import Evaluation, Model
+
+
+class SolverFailure(RuntimeError):
+    """A step could not be converged; ``reason`` says why and where."""
+
+    def __init__(self, reason: str):
+        super().__init__(reason)
+        self.reason = reason
+
+
+class _Invalid(Exception):
+    """A trial state is not admissible (inverted element, NaN, folded slave)."""
+
+
+@dataclass
+class NewtonOutcome:
+    q: np.ndarray
+    ev: Evaluation | None
+    iterations: int
+    residuals: list
+    converged: bool
+    reason: str = ""
+
+
+def _check(ev: Evaluation):
+    if ev.jmin <= 0:
+        raise _Invalid(f"element inversion (min det F = {ev.jmin:.3g})")
+    if not np.all(np.isfinite(ev.R)):
+        raise _Invalid("NaN in the residual")
+
+
+@dataclass
+class Newton:
+    """Newton's method with a backtracking safeguard on a :class:`Model`."""
+
+    model: Model
+    tol: float
+    max_iter: int
+    force_scale: float  # N/m, p̄·W: residuals are measured relative to it
+    linear: LinearSolver = field(default_factory=LinearSolver)
+    max_backtrack: int = 6
+    timings: dict = field(default_factory=lambda: {"solve": 0.0})
+
+    def _eval(self, q, U, p, cs, want_matrix=True):
+        try:
+            with np.errstate(all="ignore"):
+                ev = self.model.evaluate(q, U, p, cs, want_matrix)
+        except FloatingPointError as err:  # projection failures
+            raise _Invalid(str(err)) from None
+        _check(ev)
+        return ev
+
+    def _fix(self, ev: Evaluation, v_fixed: bool):
+        if not v_fixed:
+            return
+        k = self.model.v_dof
+        ev.R[k] = 0.0
+        K = ev.K
+        rows = np.repeat(np.arange(K.shape[0]), np.diff(K.indptr))
+        mask = (rows == k) | (K.indices == k)
+        K.data[mask] = 0.0
+        K.data[self.model.diag_slots[k]] = 1.0
+
+    def solve(self, q0, U, p, cs, v_fixed=False) -> NewtonOutcome:
+        q = q0.copy()
+        zeta0 = cs.zeta.copy()
+        try:
+            ev = self._eval(q, U, p, cs)
+        except _Invalid as err:
+            cs.zeta[:] = zeta0
+            return NewtonOutcome(q, None, 0, [], False, f"invalid predictor: {err}")
+        self._fix(ev, v_fixed)
+        res = [float(np.max(np.abs(ev.R))) / self.force_scale]
+        cs.frozen = None
+        for it in range(1, self.max_iter + 1):
+            if res[-1] <= self.tol:
+                cs.frozen = None
+                return NewtonOutcome(q, ev, it - 1, res, True)
+            if cs.frozen is None and len(res) >= 4 and res[-1] > 0.25 * res[-3]:
+                # no progress over two iterations: Newton cycles between contact
+                # states; hold them fixed so that it converges (theory §7.2)
+                c = ev.contact
+                cs.frozen = (c.active.copy(), c.stick.copy(), np.sign(c.t))
+            t0 = time.perf_counter()
+            dq = -self.linear.solve(ev.K, ev.R)
+            self.timings["solve"] += time.perf_counter() - t0
+            if not np.all(np.isfinite(dq)):
+                return NewtonOutcome(q, ev, it, res, False, "singular tangent (NaN in the Newton update)")
+            alpha, accepted, reason = 1.0, None, ""
+            zeta_keep = cs.zeta.copy()
+            best = None  # (residual, alpha, evaluation, zeta) of the best admissible trial
+            for _ in range(self.max_backtrack):
+                try:
+                    trial = self._eval(q + alpha * dq, U, p, cs, want_matrix=alpha == 1.0)
+                    self._fix(trial, v_fixed)
+                    r = float(np.max(np.abs(trial.R))) / self.force_scale
+                    if best is None or r < best[0]:
+                        best = (r, alpha, trial, cs.zeta.copy())
+                    if r < res[-1] or r <= self.tol:  # plain decrease: active-set cycling
+                        break
+                except _Invalid as err:  # inadmissible state: shorten the step
+                    reason = str(err)
+                cs.zeta[:] = zeta_keep
+                alpha *= 0.5
+            if best is None:
+                cs.zeta[:] = zeta_keep
+                return NewtonOutcome(q, ev, it, res, False, reason)
+            alpha = best[1]
+            if best[2].K is not None:  # the full step: its tangent is already there
+                accepted = best[2]
+                cs.zeta[:] = best[3]
+            else:
+                cs.zeta[:] = zeta_keep
+                accepted = self._eval(q + alpha * dq, U, p, cs)
+            q = q + alpha * dq
+            ev = accepted
+            self._fix(ev, v_fixed)
+            res.append(float(np.max(np.abs(ev.R))) / self.force_scale)
+            if res[-1] <= self.tol:
+                cs.frozen = None
+                return NewtonOutcome(q, ev, it, res, True)
+        cs.frozen = None
+        return NewtonOutcome(q, ev, self.max_iter, res, False,
+                             f"Newton did not converge in {self.max_iter} iterations "
+                             f"(relative residual {res[-1]:.2e} > {self.tol:.0e})")
+
+
+@dataclass
+class StepOutcome:
+    q: np.ndarray
+    ev: Evaluation | None
+    iterations: int
+    converged: bool
+    reason: str
+    residuals: list
+
+
+def solve_step(newton: Newton, q0, U, p, cs, aug_tol, max_aug, p_ref, v_fixed=False) -> StepOutcome:
+    """Augmented Lagrangian step: Newton with fixed multipliers, then update them (Uzawa).
+
+    Converged when no multiplier changes by more than ``aug_tol`` (relative to p̄, resp.
+    p̄·W for the tangential one) between two augmentations.
+    """
+    total, hist = 0, []
+    q = q0
+    W = newton.model.W
+    for k in range(max_aug):
+        nr = newton.solve(q, U, p, cs, v_fixed)
+        total += nr.iterations
+        hist.append(nr.residuals)
+        if not nr.converged:
+            return StepOutcome(q, nr.ev, total, False, nr.reason, hist)
+        q = nr.q
+        c = nr.ev.contact
+        d_lam = np.max(np.abs(c.lam - cs.lam_bar)) / p_ref
+        d_t = np.max(np.abs(c.t - cs.t_bar)) / (p_ref * W)
+        # a solution with held contact states may leave a node marginally outside
+        # the admissible set: project back (the next augmentation re-checks it)
+        cs.lam_bar[:] = np.maximum(c.lam, 0.0)
+        lim = newton.model.contact.mu * cs.lam_bar * c.kappa
+        cs.t_bar[:] = np.clip(c.t, -lim, lim)
+        if d_lam <= aug_tol and d_t <= aug_tol:
+            return StepOutcome(q, nr.ev, total, True, "", hist)
+    return StepOutcome(q, nr.ev, total, False,
+                       f"augmentations did not converge in {max_aug} (multiplier change "
+                       f"{max(d_lam, d_t):.2e} > {aug_tol:.0e})", hist)
+
+
+class Stepper:
+    """Drives a :class:`Model` through approach, pressure ramp and sliding.
+
+    Holds the state (q, contact state, slide U, pressure p) and the per-step history.
+    Each phase either completes or raises :class:`SolverFailure`; the history up to
+    the last converged step stays in :attr:`history`.
+    """
+
+    def __init__(self, model: Model, cfg, on_step=None):
+        self.cfg = cfg
+        s = cfg.solver
+        self.p_bar = cfg.loading.pressure
+        self.W = cfg.cell.width
+        self.newton = Newton(model, s.newton_tol, s.max_newton, self.p_bar * self.W,
+                             timings={"solve": 0.0})
+        self.q = np.zeros(model.n)
+        self.cs = model.initial_state()
+        self.U = 0.0
+        self.p = 0.0
+        self._prev = None  # (q, load parameter increment) of the previous step
+        self.history: dict[str, list] = {k: [] for k in (
+            "time", "t_over_T", "slide", "normal_disp", "fx", "fy", "mfc", "newton_iterations",
+            "contact_fraction", "pressure", "dissipation", "sliding")}
+        self.residuals: list = []  # Newton residual histories of the last step
+        self.on_step = on_step
+        self.direction = cfg.loading.direction
+        self.velocity = cfg.loading.velocity
+        self.fields: list = []
+
+    @property
+    def model(self) -> Model:
+        return self.newton.model
+
+    def switch_model(self, model: Model):
+        """Continue on another discretization of the same cell (e.g. traction top)."""
+        u = self.model.expand(self.q, self.U)
+        self.q = model.reduce(u)
+        self.newton = Newton(model, self.newton.tol, self.newton.max_iter, self.newton.force_scale,
+                             timings=self.newton.timings)
+        self._prev = None
+
+    def where(self) -> str:
+        return f"U = {self.U:.5g} µm, V = {self.model.normal_disp(self.q):.5g} µm, p = {self.p:.4g} MPa"
+
+    # ------------------------------------------------------------ one step
+    def _attempt(self, q_pred, U, p, v_fixed):
+        cs = self.cs.copy()
+        s = self.cfg.solver
+        out = solve_step(self.newton, q_pred, U, p, cs, s.aug_tol, s.max_augmentations, self.p_bar, v_fixed)
+        return out, cs
+
+    def _commit(self, out: StepOutcome, cs, U, p, sliding):
+        ev = out.ev
+        cs.zeta_n[:] = cs.zeta
+        self.cs = cs
+        self.q = out.q
+        self.U, self.p = U, p
+        self.residuals = out.residuals
+        h = self.history
+        t = abs(U) / self.velocity
+        h["time"].append(t)
+        h["t_over_T"].append(abs(U) / self.W)
+        h["slide"].append(U)
+        h["normal_disp"].append(self.model.normal_disp(out.q))
+        h["fx"].append(ev.fx)
+        h["fy"].append(ev.fy)
+        h["mfc"].append(self.direction * ev.fx / ev.fy if ev.fy > 0 else np.nan)
+        h["newton_iterations"].append(out.iterations)
+        h["contact_fraction"].append(ev.contact.contact_fraction)
+        h["pressure"].append(p)
+        h["dissipation"].append(ev.contact.dissipation)
+        h["sliding"].append(sliding)
+        if self.cfg.solver.store_fields:
+            self.fields.append(self.model.expand(out.q, U))
+        if self.on_step is not None:
+            self.on_step(self)
+
+    def _rigid_shift(self, dU=0.0, dV=0.0):
+        """q with the master translated rigidly by (dU, dV) — the sliding predictor."""
+        m = self.model
+        u = m.expand(self.q, self.U)
+        d0 = m.master.dof0
+        u[d0 : d0 + m.master.n_dofs : 2] += dU
+        u[d0 + 1 : d0 + m.master.n_dofs : 2] += dV
+        return m.reduce(u)
+
+    def advance(self, U, p, sliding, v_fixed=None):
+        """One step to (U, p); returns the outcome, state committed only on success."""
+        dU, dp = U - self.U, p - self.p
+        preds = []
+        if v_fixed is not None:
+            q = self._rigid_shift(dV=v_fixed - self.model.normal_disp(self.q))
+            q[self.model.v_dof] = v_fixed
+            preds.append(q)
+        else:
+            key = dU if sliding else dp
+            if self._prev is not None and self._prev[2] == sliding and self._prev[1] != 0:
+                preds.append(self.q + (self.q - self._prev[0]) * (key / self._prev[1]))
+            preds.append(self._rigid_shift(dU=dU) if sliding else self.q.copy())
+        out = None
+        for q_pred in preds:
+            out, cs = self._attempt(q_pred, U, p, v_fixed is not None)
+            if out.converged:
+                q_old = self.q
+                self._commit(out, cs, U, p, sliding)
+                self._prev = (q_old, key if v_fixed is None else 0.0, sliding)
+                return out
+        return out
+
+    # ------------------------------------------------------------ phases
+    def approach(self):
+        """Close the initial single-point contact under displacement control of V."""
+        if self.model.v_dof is None:
+            raise ValueError("the approach needs the rigid top")
+        dv = 2e-3 * self.cfg.master.height
+        V = 0.0
+        for _ in range(60):
+            V -= dv
+            out = self.advance(0.0, 0.0, False, v_fixed=V)
+            if not out.converged:
+                dv *= 0.5
+                V = self.model.normal_disp(self.q)
+                if dv < 1e-8 * self.cfg.master.height:
+                    raise SolverFailure(f"approach failed at {self.where()}: {out.reason}")
+                continue
+            if self.history["fy"][-1] > 1e-3 * self.p_bar * self.W:
+                return
+        raise SolverFailure(f"approach did not make contact down to V = {V:.3g} µm")
+
+    def ramp(self, n_steps: int):
+        """Force-controlled pressure ramp to p̄ (geometric from the approach load)."""
+        p0 = max(self.history["fy"][-1] / self.W, 1e-6 * self.p_bar)
+        self.p = p0
+        self._prev = None
+        targets = p0 * (self.p_bar / p0) ** (np.arange(1, n_steps + 1) / n_steps) if p0 < self.p_bar \
+            else np.full(1, self.p_bar)
+        for p in targets:
+            self._load_to(self.U, float(p), sliding=False)
+
+    def equilibrate(self):
+        """Re-solve the current load (after a change of model)."""
+        out = self.advance(self.U, self.p, False)
+        if not out.converged:
+            raise SolverFailure(f"could not equilibrate at {self.where()}: {out.reason}")
+
+    def _load_to(self, U, p, sliding):
+        """Reach (U, p) from the current state, cutting the increment when a step fails."""
+        U0, p0 = self.U, self.p
+        frac, dfrac = 0.0, 1.0
+        min_frac = self.cfg.solver.min_step
+        while frac < 1.0 - 1e-12:
+            dfrac = min(dfrac, 1.0 - frac)
+            f = frac + dfrac
+            out = self.advance(U0 + f * (U - U0), p0 + f * (p - p0), sliding)
+            if out.converged:
+                frac = f
+                dfrac *= 2.0
+            else:
+                dfrac *= 0.5
+                if dfrac < min_frac:
+                    raise SolverFailure(f"step cut below the minimum at {self.where()}: {out.reason}")
+
+    def slide(self, distance: float, steps_per_pass: int, progress=None):
+        """Slide the top by ``distance`` (signed) at constant pressure, with step control."""
+        base = self.W / steps_per_pass
+        dU = base
+        U_end = self.U + distance
+        sgn = np.sign(distance)
+        min_step = self.cfg.solver.min_step * base
+        streak = 0
+        while sgn * (U_end - self.U) > 1e-12 * self.W:
+            dU = min(dU, abs(U_end - self.U))
+            U_prev = self.U
+            out = self.advance(self.U + sgn * dU, self.p, True)
+            if out.converged:
+                if progress is not None:
+                    progress(abs(self.U - U_prev) / self.W)
+                streak += 1
+                if streak >= 2 and dU < base:
+                    dU = min(2 * dU, base)
+                    streak = 0
+            else:
+                streak = 0
+                dU *= 0.5
+                if dU < min_step:
+                    raise SolverFailure(f"step cut below the minimum ({min_step:.2e} µm) at "
+                                        f"{self.where()}: {out.reason}")

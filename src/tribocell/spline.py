@@ -1,0 +1,85 @@
+"""Uniform B-spline bases on [0, 1]: periodic (x direction) and open (y direction).
+
+Bases are evaluated with scipy.interpolate.BSpline; this module only adds the
+periodic folding and the element bookkeeping (docs/theory.md §3).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy.interpolate import BSpline
+
+
+@dataclass
+class Basis1D:
+    """Uniform B-spline basis of degree ``degree`` on ``n_elements`` elements of [0, 1].
+
+    Periodic: ``n_elements`` functions, C^{p-1} across x = 0 ≡ 1.
+    Open: ``n_elements + degree`` functions, interpolatory at both ends.
+    """
+
+    degree: int
+    n_elements: int
+    periodic: bool
+    _splines: list = field(init=False, repr=False)
+
+    def __post_init__(self):
+        p, n = self.degree, self.n_elements
+        if self.periodic:
+            if n < p:
+                raise ValueError(f"a periodic basis of degree {p} needs ≥ {p} elements, got {n}")
+            t = np.arange(-p, n + p + 1, dtype=float) / n
+        else:
+            t = np.r_[np.zeros(p), np.linspace(0.0, 1.0, n + 1), np.ones(p)]
+        n_ext = n + p
+        spl = BSpline(t, np.eye(n_ext), p, extrapolate=False)
+        self._splines = [spl] + [spl.derivative(k) for k in range(1, p + 1)]
+
+    @property
+    def n_functions(self) -> int:
+        return self.n_elements if self.periodic else self.n_elements + self.degree
+
+    def element_of(self, x: np.ndarray) -> np.ndarray:
+        """Element index of parameters x ∈ [0, 1] (x = 1 belongs to the last element)."""
+        return np.minimum((np.asarray(x) * self.n_elements).astype(int), self.n_elements - 1)
+
+    def eval(self, x, nu: int = 0, element=None):
+        """Nonzero basis functions (or their nu-th derivatives) at x ∈ [0, 1].
+
+        Returns ``(values, indices)``, both of shape (len(x), p+1): the p+1 functions
+        that are nonzero on the element holding each x, and their global indices.
+        ``element`` forces the element (for points on element boundaries).
+        """
+        x = np.atleast_1d(np.asarray(x, float))
+        e = self.element_of(x) if element is None else np.asarray(element)
+        # keep the point inside its element for the evaluation (extrapolate=False)
+        lo, hi = e / self.n_elements, (e + 1) / self.n_elements
+        xe = np.clip(x, lo, hi)
+        p = self.degree
+        if nu > p:
+            return np.zeros((len(x), p + 1)), self._indices(e)
+        full = self._splines[nu](xe)
+        full = np.nan_to_num(full)
+        cols = e[:, None] + np.arange(p + 1)[None, :]
+        vals = np.take_along_axis(full, cols, axis=1)
+        return vals, self._indices(e)
+
+    def _indices(self, e):
+        cols = np.asarray(e)[:, None] + np.arange(self.degree + 1)[None, :]
+        return cols % self.n_elements if self.periodic else cols
+
+
+def gauss_points(n_elements: int, n_points: int):
+    """Gauss–Legendre rule on each element of a uniform partition of [0, 1].
+
+    Returns ``(x, w, e)``: points, weights (summing to 1) and element indices, each of
+    shape (n_elements * n_points,), element-major.
+    """
+    g, gw = np.polynomial.legendre.leggauss(n_points)
+    h = 1.0 / n_elements
+    e = np.repeat(np.arange(n_elements), n_points)
+    x = (e + 0.5 + 0.5 * np.tile(g, n_elements)) * h
+    w = np.tile(gw, n_elements) * 0.5 * h
+    return x, w, e
