@@ -73,6 +73,8 @@ class Newton:
         k = self.model.v_dof
         ev.R[k] = 0.0
         K = ev.K
+        if K is None:
+            return
         rows = np.repeat(np.arange(K.shape[0]), np.diff(K.indptr))
         mask = (rows == k) | (K.indices == k)
         K.data[mask] = 0.0
@@ -281,7 +283,9 @@ class Stepper:
             key = dU if sliding else dp
             if self._prev is not None and self._prev[2] == sliding and self._prev[1] != 0:
                 preds.append(self.q + (self.q - self._prev[0]) * (key / self._prev[1]))
-            preds.append(self._rigid_shift(dU=dU) if sliding else self.q.copy())
+            preds.append(self.q.copy())  # only the top moves: right while the interface sticks
+            if sliding:
+                preds.append(self._rigid_shift(dU=dU))  # right once it slips
         out = None
         for q_pred in preds:
             out, cs = self._attempt(q_pred, U, p, v_fixed is not None)
