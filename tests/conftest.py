@@ -1,0 +1,39 @@
+"""Shared small cells: coarse enough for CI, the same physics as the defaults."""
+
+import pytest
+
+from tribocell.config import Config
+
+#: the gentle 10 µm × 6 µm cell of SPEC §3 on a coarse mesh, one quarter pass after
+#: the transient pass
+GENTLE = {
+    "cell.width": 10.0,
+    "slave.height": 6.0,
+    "master.height": 6.0,
+    "slave.elements": [3, 6],
+    "master.elements": [8, 16],
+    "loading.passes": 1.25,
+    "loading.steps_per_pass": 8,
+    "loading.ramp_steps": 4,
+}
+
+#: flat on flat, tiny mesh
+FLAT = {
+    "slave.texture.rms": 0.0,
+    "slave.elements": [2, 3],
+    "master.elements": [6, 6],
+    "loading.passes": 1.5,
+    "loading.steps_per_pass": 6,
+    "loading.ramp_steps": 2,
+}
+
+
+def cell(base: dict, **over) -> Config:
+    d = dict(base)
+    d.update({k.replace("__", "."): v for k, v in over.items()})
+    return Config().with_overrides(d)
+
+
+@pytest.fixture
+def make_cell():
+    return cell

@@ -1,0 +1,67 @@
+"""B-spline bases, exact body maps and texture profiles (docs/theory.md §2–3)."""
+
+import numpy as np
+import pytest
+
+from tribocell.config import Config
+from tribocell.geometry import build_mesh
+from tribocell.model import body_maps
+from tribocell.spline import Basis1D
+from tribocell.texture import FourierProfile
+
+
+@pytest.mark.parametrize("periodic", [True, False])
+@pytest.mark.parametrize("degree", [2, 3])
+def test_partition_of_unity(periodic, degree):
+    b = Basis1D(degree, 7, periodic)
+    x = np.linspace(0, 1, 101)
+    v, idx = b.eval(x)
+    assert np.allclose(v.sum(axis=1), 1.0)
+    assert np.allclose(b.eval(x, 1)[0].sum(axis=1), 0.0, atol=1e-10)
+    assert idx.max() < b.n_functions
+
+
+@pytest.mark.parametrize("nu", [0, 1])
+def test_periodic_basis_is_smooth_across_the_seam(nu):
+    """A periodic spline takes the same value and slope at ξ = 0 and ξ = 1."""
+    b = Basis1D(2, 5, True)
+    coef = np.random.default_rng(0).standard_normal(b.n_functions)
+    v0, i0 = b.eval([0.0], nu)
+    v1, i1 = b.eval([1.0], nu)
+    assert float(v0[0] @ coef[i0[0]]) == pytest.approx(float(v1[0] @ coef[i1[0]]), abs=1e-12)
+
+
+def test_sinusoid_rms_and_phase():
+    rms, W = 0.3, 1.0
+    h = FourierProfile.sinusoid(rms, W, peak_up=True)
+    x = np.linspace(0, W, 4001)[:-1]
+    assert np.sqrt(np.mean(h(x) ** 2)) == pytest.approx(rms, rel=1e-12)
+    assert h(W / 2) == pytest.approx(np.sqrt(2) * rms)
+    lo, hi = h.extremes()
+    assert hi == pytest.approx(np.sqrt(2) * rms) and lo == pytest.approx(-np.sqrt(2) * rms)
+    # derivative against finite differences
+    assert h(0.3, 1) == pytest.approx((h(0.3 + 1e-6) - h(0.3 - 1e-6)) / 2e-6, rel=1e-7)
+
+
+def test_sampled_profile_reproduces_a_fourier_profile():
+    W = 2.0
+    ref = FourierProfile(W, a=(0.1, 0.02), b=(0.03, 0.0))
+    x = np.arange(32) * W / 32
+    fit = FourierProfile.from_samples(ref(x), W)
+    xx = np.linspace(0, W, 77)
+    assert np.allclose(fit(xx), ref(xx), atol=1e-12)
+
+
+def test_body_areas_and_initial_touch():
+    """Quadrature of the exact maps gives W·H per body; the master's lowest point
+    rests on the slave's highest point (SPEC §2)."""
+    cfg = Config().with_overrides({"master.texture.rms": 0.04}).resolve()
+    smap, mmap = body_maps(cfg)
+    for bmap, el in ((smap, cfg.slave.elements), (mmap, cfg.master.elements)):
+        mesh = build_mesh(bmap, el, 2, 4)
+        assert mesh.wdet.sum() == pytest.approx(cfg.cell.width * bmap.height, rel=1e-10)
+    xi = np.linspace(0, 1, 2001)
+    top_slave = smap.surface(xi)[:, 1].max()
+    bottom_master = mmap.surface(xi)[:, 1].min()
+    assert bottom_master == pytest.approx(top_slave, abs=1e-12)
+    assert mmap.surface(np.array(0.5))[1] == pytest.approx(bottom_master, abs=1e-12)

@@ -1,0 +1,70 @@
+"""Hyperelastic energies: stress and tangent against finite differences and the
+small-strain moduli K and G (docs/theory.md §1)."""
+
+import numpy as np
+import pytest
+
+from tribocell.materials import energy, stress
+
+MODELS = ["ogden_type", "neo_hookean"]
+K, G = 12.0, 1.0
+
+
+def _random_F(seed):
+    rng = np.random.default_rng(seed)
+    F = np.eye(2) + 0.3 * rng.standard_normal((2, 2))
+    if np.linalg.det(F) <= 0.2:
+        F[0, 0] += 1.0
+    return F
+
+
+@pytest.mark.parametrize("model", MODELS)
+@pytest.mark.parametrize("seed", range(4))
+def test_stress_is_energy_derivative(model, seed):
+    F = _random_F(seed)
+    P, _ = stress(model, K, G, F)
+    h = 1e-6
+    Pfd = np.zeros((2, 2))
+    for k in range(2):
+        for l in range(2):
+            E = np.zeros((2, 2))
+            E[k, l] = h
+            Pfd[k, l] = (energy(model, K, G, F + E) - energy(model, K, G, F - E)) / (2 * h)
+    assert np.allclose(P, Pfd, rtol=1e-6, atol=1e-7)
+
+
+@pytest.mark.parametrize("model", MODELS)
+@pytest.mark.parametrize("seed", range(4))
+def test_tangent_is_stress_derivative(model, seed):
+    F = _random_F(seed)
+    _, A = stress(model, K, G, F)
+    h = 1e-6
+    Afd = np.zeros((2, 2, 2, 2))
+    for k in range(2):
+        for l in range(2):
+            E = np.zeros((2, 2))
+            E[k, l] = h
+            Afd[:, :, k, l] = (stress(model, K, G, F + E)[0] - stress(model, K, G, F - E)[0]) / (2 * h)
+    assert np.allclose(A, Afd, rtol=1e-6, atol=1e-6)
+
+
+@pytest.mark.parametrize("model", MODELS)
+def test_small_strain_limit_is_linear_elasticity(model):
+    """P → λ tr(ε) I + 2G ε (plane strain, λ = K − 2G/3) as ε → 0."""
+    H = np.array([[0.3, -0.7], [0.2, 0.5]])
+    d = 1e-7
+    P, _ = stress(model, K, G, np.eye(2) + d * H)
+    eps = 0.5 * (H + H.T)
+    lam = K - 2 * G / 3
+    P_lin = lam * np.trace(eps) * np.eye(2) + 2 * G * eps
+    assert np.allclose(P / d, P_lin, rtol=1e-5)
+    assert np.allclose(stress(model, K, G, np.eye(2))[0], 0.0, atol=1e-14)
+    assert energy(model, K, G, np.eye(2)) == pytest.approx(0.0, abs=1e-14)
+
+
+@pytest.mark.parametrize("model", MODELS)
+def test_energy_is_objective(model):
+    F = _random_F(7)
+    c, s = np.cos(0.7), np.sin(0.7)
+    Q = np.array([[c, -s], [s, c]])
+    assert energy(model, K, G, Q @ F) == pytest.approx(energy(model, K, G, F), rel=1e-12)

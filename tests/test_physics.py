@@ -1,0 +1,109 @@
+"""Physical facts of SPEC §6 that hold without particles, on small cells.
+
+Each test runs the real solver (approach, pressure ramp, sliding) end to end.
+"""
+
+import numpy as np
+import pytest
+
+from conftest import FLAT, GENTLE, cell
+from tribocell.signal import steady_mask, summarize
+from tribocell.simulate import simulate
+
+
+def _steady(r):
+    s = r.steps
+    return steady_mask(s["t_over_T"], r.sliding, r.config.loading.passes)
+
+
+@pytest.fixture(scope="module")
+def gentle():
+    return simulate(cell(GENTLE))
+
+
+def test_flat_on_flat_gives_mfc_equal_mu():
+    r = simulate(cell(FLAT, **{"interface.mu": 0.2}))
+    assert r.converged, r.status
+    mfc = r.steps["mfc"][_steady(r)]
+    assert len(mfc) >= 3
+    assert np.allclose(mfc, 0.2, atol=1e-8)
+
+
+def test_frictionless_unilateral_gives_zero_mfc():
+    # 7 steps per pass: the slide is not a multiple of the element size, so this is
+    # translation invariance up to discretization, not by coincidence of the mesh
+    r = simulate(cell(GENTLE, **{"interface.mu": 0.0, "loading.steps_per_pass": 7}))
+    assert r.converged, r.status
+    assert np.max(np.abs(r.steps["mfc"][r.sliding])) < 1e-4
+
+
+def test_frictionless_bilateral_has_zero_period_mean():
+    r = simulate(cell(GENTLE, **{"interface.mu": 0.0, "master.texture.rms": 0.4,
+                                 "loading.passes": 2.0, "loading.steps_per_pass": 12}))
+    assert r.converged, r.status
+    s = summarize(r)  # steady window = the second pass: exactly one period
+    assert s["p2p"] > 0.05  # it does oscillate...
+    assert abs(s["afc"]) < 0.02 * s["p2p"]  # ...about zero
+
+
+def test_unilateral_signal_is_steady_and_above_mu(gentle):
+    """Homogeneous master on a unilateral texture: translation invariance makes the
+    steady MFC constant; finite deformation lifts it above μ."""
+    assert gentle.converged, gentle.status
+    s = summarize(gentle)
+    assert s["p2p"] < 1e-6
+    assert 0.1 < s["afc"] < 0.12
+
+
+def test_small_deformation_limit_afc_tends_to_mu(gentle):
+    mu = 0.1
+    low = summarize(simulate(cell(GENTLE, **{"loading.pressure": 0.05})))["afc"]
+    high = summarize(gentle)["afc"]
+    assert abs(low - mu) < 0.1 * abs(high - mu)
+    assert abs(low - mu) < 1e-3
+
+
+def test_work_balance_macroscopic_work_equals_interface_dissipation(gentle):
+    s = gentle.steps
+    m = _steady(gentle)
+    idx = np.flatnonzero(m)
+    U, fx = s["slide"][idx], s["fx"][idx]
+    work = np.trapezoid(fx, U) if hasattr(np, "trapezoid") else np.trapz(fx, U)
+    dissipated = np.sum(s["dissipation"][idx[1:]])
+    assert work > 0
+    # the discrete dissipation Σ m t s uses the end-of-step metric κ: first order in
+    # the step (W/8 here); measured 0.11 % at this step
+    assert dissipated == pytest.approx(work, rel=5e-3)
+
+
+def test_sliding_left_mirrors_sliding_right(gentle):
+    left = simulate(cell(GENTLE, **{"loading.direction": -1}))
+    assert left.converged, left.status
+    a, b = gentle.steps["mfc"][gentle.sliding], left.steps["mfc"][left.sliding]
+    assert len(a) == len(b)
+    assert np.allclose(a, b, atol=1e-7)
+    assert np.allclose(left.steps["slide"][left.sliding], -gentle.steps["slide"][gentle.sliding])
+
+
+def test_penalty_change_leaves_afc_unchanged(gentle):
+    other = simulate(cell(GENTLE, **{"solver.penalty": 300.0, "solver.penalty_tangent": 300.0}))
+    assert other.converged, other.status
+    assert summarize(other)["afc"] == pytest.approx(summarize(gentle)["afc"], rel=1e-5)
+
+
+def test_newton_converges_quadratically():
+    """A sliding step solved to round-off: the order estimated from the last three
+    residuals above round-off is about 2 (or better)."""
+    from tribocell.model import Model
+    from tribocell.solver import Stepper
+
+    cfg = cell(GENTLE).resolve()
+    st = Stepper(Model(cfg), cfg)
+    st.approach()
+    st.ramp(cfg.loading.ramp_steps)
+    st.newton.tol = 1e-13
+    out = st.newton.solve(st.q.copy(), st.U + 0.002, st.p, st.cs.copy())
+    r = [x for x in out.residuals if x > 1e-12]
+    assert len(r) >= 3, out.residuals
+    order = np.log(r[-1] / r[-2]) / np.log(r[-2] / r[-3])
+    assert order > 1.7, out.residuals

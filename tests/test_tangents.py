@@ -1,0 +1,77 @@
+"""Consistent linearization: contact and full-model tangents against central
+finite differences of the residual (docs/theory.md §5.6–5.7, §4)."""
+
+import numpy as np
+import pytest
+
+from conftest import GENTLE, cell
+from tribocell.contact import Contact
+from tribocell.geometry import BodyMap, build_mesh
+from tribocell.model import Model
+from tribocell.solver import Stepper
+from tribocell.texture import FourierProfile
+
+
+def _contact_pair(mu):
+    W = 1.0
+    hs = FourierProfile.sinusoid(0.3, W, True)
+    hm = FourierProfile.sinusoid(0.04, W, False)
+    slave = build_mesh(BodyMap(W, 0.6, hs, True), (4, 3), 2, 4)
+    master = build_mesh(BodyMap(W, 0.6, hm, False, offset=hs.extremes()[1] - hm.extremes()[0]), (6, 9), 2, 3)
+    n_s = 2 * slave.n_cp
+    return Contact(master, slave, n_s, 0, 4, mu, 50.0, 30.0), n_s, n_s + 2 * master.n_cp
+
+
+@pytest.mark.parametrize("case", ["slip", "stick"])
+def test_contact_tangent_matches_finite_differences(case):
+    ct, n_s, n = _contact_pair(0.3)
+    rng = np.random.default_rng(1)
+    u = 0.01 * rng.standard_normal(n)
+    u[n_s::2] += 0.13  # slid by a fraction of a period
+    st = ct.initial_state()
+    st.lam_bar[:] = 0.1 * rng.random(ct.n_A)
+    if case == "slip":
+        u[n_s + 1 :: 2] -= 0.05
+        st.t_bar[:] = 0.02 * rng.standard_normal(ct.n_A)
+        st.zeta_n[:] = st.zeta + 0.02
+    else:
+        u[n_s + 1 :: 2] -= 0.25
+        st.t_bar[:] = 2e-4 * rng.standard_normal(ct.n_A)
+        st.zeta_n[:] = st.zeta + 1e-4 * rng.standard_normal(len(st.zeta))
+    ev = ct.evaluate(u, st.copy())
+    assert ev.active.any()
+    if case == "slip":
+        assert (ev.active & ~ev.stick).any()
+    else:
+        assert ev.stick.any()
+    h = 1e-7
+    J = np.zeros_like(ev.K)
+    for j, d in enumerate(ct.cdofs):
+        up, um = u.copy(), u.copy()
+        up[d] += h
+        um[d] -= h
+        J[:, j] = (ct.evaluate(up, st.copy(), False).f - ct.evaluate(um, st.copy(), False).f) / (2 * h)
+    assert np.max(np.abs(J - ev.K)) <= 1e-6 * np.max(np.abs(ev.K))
+
+
+def test_model_tangent_matches_finite_differences():
+    """Bulk + contact + rigid plate, after the pressure ramp, in a sliding step."""
+    cfg = cell(GENTLE, **{"slave.elements": [2, 3], "master.elements": [4, 6]}).resolve()
+    model = Model(cfg)
+    st = Stepper(model, cfg)
+    st.approach()
+    st.ramp(2)
+    U = st.U + 0.005
+    q = st._rigid_shift(dU=0.005)
+    ev = model.evaluate(q, U, st.p, st.cs.copy())
+    assert ev.contact.active.sum() > 2
+    K = ev.K.toarray()
+    h = 1e-7
+    J = np.zeros_like(K)
+    for j in range(model.n):
+        e = np.zeros(model.n)
+        e[j] = h
+        Rp = model.evaluate(q + e, U, st.p, st.cs.copy(), False).R
+        Rm = model.evaluate(q - e, U, st.p, st.cs.copy(), False).R
+        J[:, j] = (Rp - Rm) / (2 * h)
+    assert np.max(np.abs(J - K)) <= 1e-6 * np.max(np.abs(K))
