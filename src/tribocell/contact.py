@@ -199,12 +199,12 @@ class Contact:
         # nodal (mortar) quantities
         Wq = self.Wq
         nA = self.n_A
-        g_A = np.zeros(nA)
-        s_A = np.zeros(nA)
-        k_A = np.zeros(nA)
-        np.add.at(g_A, self.im, Wq * gq[:, None])
-        np.add.at(s_A, self.im, Wq * (zeta - state.zeta_n)[:, None])
-        np.add.at(k_A, self.im, Wq * kq[:, None])
+        im = self.im.ravel()
+
+        def nodal(v):  # Σ_q W_qA v_q (np.bincount: much faster than np.add.at)
+            return np.bincount(im, weights=(Wq * v[:, None]).ravel(), minlength=nA)
+
+        g_A, s_A, k_A = nodal(gq), nodal(zeta - state.zeta_n), nodal(kq)
 
         lam_tr = state.lam_bar - self.eps_n * g_A
         t_tr = state.t_bar + self.eps_t * s_A
@@ -224,18 +224,17 @@ class Contact:
         # force: Σ_A m_A (−λ_A ∇g_A + t_A ∇s_A) = Σ_q w_q (−λ(q) ∇g_q + t(q) ∇ζ_q)
         lam_q = np.sum(self.Nm * lam[self.im], axis=1)
         t_q = np.sum(self.Nm * t[self.im], axis=1)
-        f = np.zeros(self.n_c)
-        np.add.at(f, ldof, self.w[:, None] * (-lam_q[:, None] * dg + t_q[:, None] * Z))
+        f = np.bincount(ldof.ravel(), weights=(self.w[:, None] * (-lam_q[:, None] * dg + t_q[:, None] * Z)).ravel(),
+                        minlength=self.n_c)
         K = None
         if want_matrix:
             n_c = self.n_c
             # dense nodal gradients (n_A, n_c)
+            gidx = (self.im[:, :, None] * n_c + ldof[:, None, :]).ravel()
+
             def nodal_grad(dq):
-                G = np.zeros((nA, n_c))
-                rows = np.broadcast_to(self.im[:, :, None], (nq, p1, L))
-                cols = np.broadcast_to(ldof[:, None, :], (nq, p1, L))
-                np.add.at(G, (rows, cols), Wq[:, :, None] * dq[:, None, :])
-                return G
+                w = (Wq[:, :, None] * dq[:, None, :]).ravel()
+                return np.bincount(gidx, weights=w, minlength=nA * n_c).reshape(nA, n_c)
 
             Gg, Gs, Gk = nodal_grad(dg), nodal_grad(Z), nodal_grad(dk)
             Glam = -self.eps_n * Gg * active[:, None]
@@ -250,5 +249,6 @@ class Contact:
             H_g = -kg[:, None, None] * ZZ - Z[:, :, None] * Cp[:, None, :] - Cp[:, :, None] * Z[:, None, :]
             H_z = -(cx2[:, None, None] * ZZ + dc1x[:, :, None] * Z[:, None, :] + Z[:, :, None] * dc1x[:, None, :]) / cx1[:, None, None]
             Hq = self.w[:, None, None] * (-lam_q[:, None, None] * H_g + t_q[:, None, None] * H_z)
-            np.add.at(K, (ldof[:, :, None], ldof[:, None, :]), Hq)
+            hidx = (ldof[:, :, None] * n_c + ldof[:, None, :]).ravel()
+            K += np.bincount(hidx, weights=Hq.ravel(), minlength=n_c * n_c).reshape(n_c, n_c)
         return ContactEval(f, K, lam, t, g_A, s_A, k_A, active, stick, self.m)

@@ -223,7 +223,8 @@ class Model:
         cev = self.contact.evaluate(u, cstate, want_matrix)
         f[self.contact.cdofs] += cev.f
         if want_matrix:
-            np.add.at(data, self._contact_slots[self._contact_ok], cev.K[self._contact_ok])
+            data += np.bincount(self._contact_slots[self._contact_ok], weights=cev.K[self._contact_ok],
+                                minlength=self.nnz)
         self.timings["bulk"] += t1 - t0
         self.timings["contact"] += time.perf_counter() - t1
         free = self.eq >= 0
