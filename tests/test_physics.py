@@ -103,7 +103,7 @@ def test_newton_converges_quadratically():
     st.ramp(cfg.loading.ramp_steps)
     st.newton.tol = 1e-13
     out = st.newton.solve(st.q.copy(), st.U + 0.002, st.p, st.cs.copy())
-    r = [x for x in out.residuals if x > 1e-12]
+    r = [x for x in out.residuals if x > 1e-13]  # round-off floor ≈ 2e-14
     assert len(r) >= 3, out.residuals
     order = np.log(r[-1] / r[-2]) / np.log(r[-2] / r[-3])
     assert order > 1.7, out.residuals

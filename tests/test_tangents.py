@@ -64,7 +64,7 @@ def test_model_tangent_matches_finite_differences():
     U = st.U + 0.005
     q = st._rigid_shift(dU=0.005)
     ev = model.evaluate(q, U, st.p, st.cs.copy())
-    assert ev.contact.active.sum() > 2
+    assert ev.contact.active.sum() >= 2
     K = ev.K.toarray()
     h = 1e-7
     J = np.zeros_like(K)

@@ -195,6 +195,10 @@ class Contact:
         Dcx1 = cx2[:, None] * Z + dc1x
         Dcy1 = cy2[:, None] * Z + dc1y
         dk = 2.0 * (cx1[:, None] * Dcx1 + cy1[:, None] * Dcy1) / cx1[:, None] - (l2 / cx1**2)[:, None] * Dcx1
+        # friction acts along the slave tangent τ = c'/|c'|: its virtual slip (in ζ
+        # units) is Y·δu = c'·(δa − δc)/|c'|², equal to δζ on the contact manifold
+        # but without a normal component off it (eq. 5.6b)
+        Y = (cx1[:, None] * dax_m_dcx + cy1[:, None] * day_m_dcy) / l2[:, None]
 
         # nodal (mortar) quantities
         Wq = self.Wq
@@ -224,7 +228,7 @@ class Contact:
         # force: Σ_A m_A (−λ_A ∇g_A + t_A ∇s_A) = Σ_q w_q (−λ(q) ∇g_q + t(q) ∇ζ_q)
         lam_q = np.sum(self.Nm * lam[self.im], axis=1)
         t_q = np.sum(self.Nm * t[self.im], axis=1)
-        f = np.bincount(ldof.ravel(), weights=(self.w[:, None] * (-lam_q[:, None] * dg + t_q[:, None] * Z)).ravel(),
+        f = np.bincount(ldof.ravel(), weights=(self.w[:, None] * (-lam_q[:, None] * dg + t_q[:, None] * Y)).ravel(),
                         minlength=self.n_c)
         K = None
         if want_matrix:
@@ -236,19 +240,24 @@ class Contact:
                 w = (Wq[:, :, None] * dq[:, None, :]).ravel()
                 return np.bincount(gidx, weights=w, minlength=nA * n_c).reshape(nA, n_c)
 
-            Gg, Gs, Gk = nodal_grad(dg), nodal_grad(Z), nodal_grad(dk)
+            Gg, Gs, Gk, GY = nodal_grad(dg), nodal_grad(Z), nodal_grad(dk), nodal_grad(Y)
             Glam = -self.eps_n * Gg * active[:, None]
             Gt = np.where(stick[:, None], self.eps_t * Gs, 0.0)
             Gt += np.where(slip[:, None], self.mu * sgn[:, None] * (k_A[:, None] * Glam + lam[:, None] * Gk), 0.0)
             mcol = self.m[:, None]
-            K = -(Gg * mcol).T @ Glam + (Gs * mcol).T @ Gt
+            K = -(Gg * mcol).T @ Glam + (GY * mcol).T @ Gt
             # curvature terms Σ_q w_q (−λ(q) ∇²g_q + t(q) ∇²ζ_q), eq. 5.7
             Cp = -fp[:, None] * dc1x + dc1y
             kg = (cy2 * cx1 - cy1 * cx2) / cx1
             ZZ = Z[:, :, None] * Z[:, None, :]
             H_g = -kg[:, None, None] * ZZ - Z[:, :, None] * Cp[:, None, :] - Cp[:, :, None] * Z[:, None, :]
-            H_z = -(cx2[:, None, None] * ZZ + dc1x[:, :, None] * Z[:, None, :] + Z[:, :, None] * dc1x[:, None, :]) / cx1[:, None, None]
-            Hq = self.w[:, None, None] * (-lam_q[:, None, None] * H_g + t_q[:, None, None] * H_z)
+            # ∇Y (eq. 5.7b)
+            il2 = 1.0 / l2[:, None, None]
+            cDc = cx1[:, None] * Dcx1 + cy1[:, None] * Dcy1
+            cdc = cx1[:, None] * dc1x + cy1[:, None] * dc1y
+            H_y = il2 * (dax_m_dcx[:, :, None] * Dcx1[:, None, :] + day_m_dcy[:, :, None] * Dcy1[:, None, :]
+                         - cdc[:, :, None] * Z[:, None, :] - 2.0 * Y[:, :, None] * cDc[:, None, :])
+            Hq = self.w[:, None, None] * (-lam_q[:, None, None] * H_g + t_q[:, None, None] * H_y)
             hidx = (ldof[:, :, None] * n_c + ldof[:, None, :]).ravel()
             K += np.bincount(hidx, weights=Hq.ravel(), minlength=n_c * n_c).reshape(n_c, n_c)
         return ContactEval(f, K, lam, t, g_A, s_A, k_A, active, stick, self.m)

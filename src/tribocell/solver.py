@@ -163,6 +163,7 @@ def solve_step(newton: Newton, q0, U, p, cs, aug_tol, max_aug, p_ref, v_fixed=Fa
     total, hist = 0, []
     q = q0
     W = newton.model.W
+    omega, d_prev = 1.0, np.inf
     for k in range(max_aug):
         nr = newton.solve(q, U, p, cs, v_fixed)
         total += nr.iterations
@@ -173,13 +174,23 @@ def solve_step(newton: Newton, q0, U, p, cs, aug_tol, max_aug, p_ref, v_fixed=Fa
         c = nr.ev.contact
         d_lam = np.max(np.abs(c.lam - cs.lam_bar)) / p_ref
         d_t = np.max(np.abs(c.t - cs.t_bar)) / (p_ref * W)
+        d = max(d_lam, d_t)
+        if d <= aug_tol:
+            cs.lam_bar[:] = np.maximum(c.lam, 0.0)
+            lim = newton.model.contact.mu * cs.lam_bar * c.kappa
+            cs.t_bar[:] = np.clip(c.t, -lim, lim)
+            return StepOutcome(q, nr.ev, total, True, "", hist)
+        if d > 0.5 * d_prev:
+            # the update stalls (a node switching state each augmentation): relax it
+            omega = max(0.5 * omega, 1.0 / 16)
+        d_prev = d
         # a solution with held contact states may leave a node marginally outside
         # the admissible set: project back (the next augmentation re-checks it)
-        cs.lam_bar[:] = np.maximum(c.lam, 0.0)
+        lam_new = cs.lam_bar + omega * (c.lam - cs.lam_bar)
+        t_new = cs.t_bar + omega * (c.t - cs.t_bar)
+        cs.lam_bar[:] = np.maximum(lam_new, 0.0)
         lim = newton.model.contact.mu * cs.lam_bar * c.kappa
-        cs.t_bar[:] = np.clip(c.t, -lim, lim)
-        if d_lam <= aug_tol and d_t <= aug_tol:
-            return StepOutcome(q, nr.ev, total, True, "", hist)
+        cs.t_bar[:] = np.clip(t_new, -lim, lim)
     return StepOutcome(q, nr.ev, total, False,
                        f"augmentations did not converge in {max_aug} (multiplier change "
                        f"{max(d_lam, d_t):.2e} > {aug_tol:.0e})", hist)
