@@ -29,6 +29,7 @@ from .bulk import assemble_bulk, scatter
 from .contact import Contact, ContactEval, ContactState
 from .geometry import BodyMap, BodyMesh, build_mesh
 from .materials import MODELS
+from .spline import gauss_points
 from .texture import FourierProfile
 
 
@@ -125,8 +126,6 @@ class Model:
         self.n = n
         # consistent nodal loads of a unit pressure on the flat top (per control point)
         bx = m.mesh.bx
-        from .spline import gauss_points
-
         xq, wq, eq_el = gauss_points(bx.n_elements, bx.degree + 1)
         Nq, iq = bx.eval(xq, 0, eq_el)
         load = np.zeros(bx.n_functions)
@@ -175,6 +174,9 @@ class Model:
         self._contact_slots = slots(rr, cc)
         self._contact_ok = self._contact_slots >= 0
         self.diag_slots = slots(np.arange(n), np.arange(n))
+        # CSR entries of V's row and column (zeroed under displacement control of V)
+        self.v_slots = np.flatnonzero((rows == self.v_dof) | (cols == self.v_dof)) \
+            if self.v_dof is not None else np.zeros(0, np.int64)
 
     # ------------------------------------------------------------ maps
     def expand(self, q: np.ndarray, U: float) -> np.ndarray:

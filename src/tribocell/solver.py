@@ -68,28 +68,30 @@ class Newton:
         return ev
 
     def _fix(self, ev: Evaluation, v_fixed: bool):
+        """Displacement control of V: its row and column become the identity."""
         if not v_fixed:
             return
         k = self.model.v_dof
         ev.R[k] = 0.0
-        K = ev.K
-        if K is None:
-            return
-        rows = np.repeat(np.arange(K.shape[0]), np.diff(K.indptr))
-        mask = (rows == k) | (K.indices == k)
-        K.data[mask] = 0.0
-        K.data[self.model.diag_slots[k]] = 1.0
+        if ev.K is not None:
+            ev.K.data[self.model.v_slots] = 0.0
+            ev.K.data[self.model.diag_slots[k]] = 1.0
+
+    def _evaluate(self, q, U, p, cs, v_fixed, want_matrix=True):
+        """Admissible evaluation with V control applied, and its relative residual."""
+        ev = self._eval(q, U, p, cs, want_matrix)
+        self._fix(ev, v_fixed)
+        return ev, float(np.max(np.abs(ev.R))) / self.force_scale
 
     def solve(self, q0, U, p, cs, v_fixed=False) -> NewtonOutcome:
         q = q0.copy()
         zeta0 = cs.zeta.copy()
         try:
-            ev = self._eval(q, U, p, cs)
+            ev, r = self._evaluate(q, U, p, cs, v_fixed)
         except _Invalid as err:
             cs.zeta[:] = zeta0
             return NewtonOutcome(q, None, 0, [], False, f"invalid predictor: {err}")
-        self._fix(ev, v_fixed)
-        res = [float(np.max(np.abs(ev.R))) / self.force_scale]
+        res = [r]
         cs.frozen = None
         for it in range(1, self.max_iter + 1):
             if res[-1] <= self.tol:
@@ -105,14 +107,12 @@ class Newton:
             self.timings["solve"] += time.perf_counter() - t0
             if not np.all(np.isfinite(dq)):
                 return NewtonOutcome(q, ev, it, res, False, "singular tangent (NaN in the Newton update)")
-            alpha, accepted, reason = 1.0, None, ""
+            alpha, reason = 1.0, ""
             zeta_keep = cs.zeta.copy()
             best = None  # (residual, alpha, evaluation, zeta) of the best admissible trial
             for _ in range(self.max_backtrack):
                 try:
-                    trial = self._eval(q + alpha * dq, U, p, cs, want_matrix=alpha == 1.0)
-                    self._fix(trial, v_fixed)
-                    r = float(np.max(np.abs(trial.R))) / self.force_scale
+                    trial, r = self._evaluate(q + alpha * dq, U, p, cs, v_fixed, want_matrix=alpha == 1.0)
                     if best is None or r < best[0]:
                         best = (r, alpha, trial, cs.zeta.copy())
                     if r < res[-1] or r <= self.tol:  # plain decrease: active-set cycling
@@ -124,17 +124,14 @@ class Newton:
             if best is None:
                 cs.zeta[:] = zeta_keep
                 return NewtonOutcome(q, ev, it, res, False, reason)
-            alpha = best[1]
-            if best[2].K is not None:  # the full step: its tangent is already there
-                accepted = best[2]
-                cs.zeta[:] = best[3]
+            r, alpha, ev, zeta = best
+            if ev.K is not None:  # the full step: its tangent is already there
+                cs.zeta[:] = zeta
             else:
                 cs.zeta[:] = zeta_keep
-                accepted = self._eval(q + alpha * dq, U, p, cs)
+                ev, r = self._evaluate(q + alpha * dq, U, p, cs, v_fixed)
             q = q + alpha * dq
-            ev = accepted
-            self._fix(ev, v_fixed)
-            res.append(float(np.max(np.abs(ev.R))) / self.force_scale)
+            res.append(r)
             if res[-1] <= self.tol:
                 cs.frozen = None
                 return NewtonOutcome(q, ev, it, res, True)
@@ -175,22 +172,19 @@ def solve_step(newton: Newton, q0, U, p, cs, aug_tol, max_aug, p_ref, v_fixed=Fa
         d_lam = np.max(np.abs(c.lam - cs.lam_bar)) / p_ref
         d_t = np.max(np.abs(c.t - cs.t_bar)) / (p_ref * W)
         d = max(d_lam, d_t)
-        if d <= aug_tol:
-            cs.lam_bar[:] = np.maximum(c.lam, 0.0)
-            lim = newton.model.contact.mu * cs.lam_bar * c.kappa
-            cs.t_bar[:] = np.clip(c.t, -lim, lim)
-            return StepOutcome(q, nr.ev, total, True, "", hist)
-        if d > 0.5 * d_prev:
+        converged = d <= aug_tol
+        if not converged and d > 0.5 * d_prev:
             # the update stalls (a node switching state each augmentation): relax it
             omega = max(0.5 * omega, 1.0 / 16)
         d_prev = d
+        w = 1.0 if converged else omega
         # a solution with held contact states may leave a node marginally outside
         # the admissible set: project back (the next augmentation re-checks it)
-        lam_new = cs.lam_bar + omega * (c.lam - cs.lam_bar)
-        t_new = cs.t_bar + omega * (c.t - cs.t_bar)
-        cs.lam_bar[:] = np.maximum(lam_new, 0.0)
+        cs.lam_bar[:] = np.maximum(cs.lam_bar + w * (c.lam - cs.lam_bar), 0.0)
         lim = newton.model.contact.mu * cs.lam_bar * c.kappa
-        cs.t_bar[:] = np.clip(t_new, -lim, lim)
+        cs.t_bar[:] = np.clip(cs.t_bar + w * (c.t - cs.t_bar), -lim, lim)
+        if converged:
+            return StepOutcome(q, nr.ev, total, True, "", hist)
     return StepOutcome(q, nr.ev, total, False,
                        f"augmentations did not converge in {max_aug} (multiplier change "
                        f"{max(d_lam, d_t):.2e} > {aug_tol:.0e})", hist)
