@@ -18,18 +18,26 @@ def _random_F(seed):
     return F
 
 
+def _d_dF(fun, F, h=1e-6):
+    """Central differences of fun(F) with respect to F: result[..., k, l]."""
+    cols = {}
+    for k in range(2):
+        for l in range(2):
+            E = np.zeros((2, 2))
+            E[k, l] = h
+            cols[k, l] = (np.asarray(fun(F + E)) - np.asarray(fun(F - E))) / (2 * h)
+    out = np.zeros(np.shape(cols[0, 0]) + (2, 2))
+    for (k, l), v in cols.items():
+        out[..., k, l] = v
+    return out
+
+
 @pytest.mark.parametrize("model", MODELS)
 @pytest.mark.parametrize("seed", range(4))
 def test_stress_is_energy_derivative(model, seed):
     F = _random_F(seed)
     P, _ = stress(model, K, G, F)
-    h = 1e-6
-    Pfd = np.zeros((2, 2))
-    for k in range(2):
-        for l in range(2):
-            E = np.zeros((2, 2))
-            E[k, l] = h
-            Pfd[k, l] = (energy(model, K, G, F + E) - energy(model, K, G, F - E)) / (2 * h)
+    Pfd = _d_dF(lambda X: energy(model, K, G, X), F)
     assert np.allclose(P, Pfd, rtol=1e-6, atol=1e-7)
 
 
@@ -38,13 +46,7 @@ def test_stress_is_energy_derivative(model, seed):
 def test_tangent_is_stress_derivative(model, seed):
     F = _random_F(seed)
     _, A = stress(model, K, G, F)
-    h = 1e-6
-    Afd = np.zeros((2, 2, 2, 2))
-    for k in range(2):
-        for l in range(2):
-            E = np.zeros((2, 2))
-            E[k, l] = h
-            Afd[:, :, k, l] = (stress(model, K, G, F + E)[0] - stress(model, K, G, F - E)[0]) / (2 * h)
+    Afd = _d_dF(lambda X: stress(model, K, G, X)[0], F)
     assert np.allclose(A, Afd, rtol=1e-6, atol=1e-6)
 
 
