@@ -1,4 +1,4 @@
-"""Command line: ``tribocell run | plot`` (SPEC §7).
+"""Command line: ``tribocell run | sweep | superpose | plot`` (SPEC §7).
 
 Exit codes: 0 done (run converged), 1 bad input (message on stderr, no traceback),
 2 the run stopped early (its files are still written).
@@ -42,6 +42,8 @@ def _run(args: argparse.Namespace) -> int:
 
 
 def _plot(args: argparse.Namespace) -> int:
+    if args.kind == "scan" or (args.kind == "signal" and _is_study_dir(Path(args.result))):
+        return _plot_study(args)
     if args.kind != "signal":
         raise _InputError(f"plot kind {args.kind!r} is not yet available (available: signal)")
     from .plot import save_signal_plot
@@ -57,6 +59,142 @@ def _plot(args: argparse.Namespace) -> int:
     print(f"AFC {ds.attrs.get('afc', float('nan')):.6g}, P2P-MFC {ds.attrs.get('p2p', float('nan')):.6g}, "
           f"status {ds.attrs.get('status', '?')}")
     print(f"wrote {out}")
+    return 0
+
+
+def _is_study_dir(path: Path) -> bool:
+    return path.is_dir() and (path / "study.nc").is_file()
+
+
+def _read_study_nc(path: Path, what: str = "study"):
+    import xarray as xr
+
+    nc = path / "study.nc" if path.is_dir() else path
+    if not nc.is_file():
+        raise _InputError(f"no {what} at {str(path)!r} (expected a sweep directory holding study.nc)")
+    try:
+        with xr.open_dataset(nc, engine="h5netcdf") as ds:
+            return ds.load()
+    except (OSError, ValueError) as exc:
+        raise _InputError(f"cannot read {str(nc)!r}: {exc}") from None
+
+
+def _plot_study(args: argparse.Namespace) -> int:
+    """``plot STUDY_DIR --kind scan``: P2P/AFC curves; ``--cases``: signal overlays."""
+    from .plot import plot_scan, plot_study_signals, save_figure
+
+    src = Path(args.result)
+    if args.kind == "scan" and not _is_study_dir(src) and not src.suffix == ".nc":
+        raise _InputError(f"plot kind 'scan' is not yet available for a single run ({str(src)!r}):"
+                          " give a sweep directory holding study.nc")
+    ds = _read_study_nc(src)
+    sp = None
+    if args.superpose:
+        sp_path = Path(args.superpose)
+        sp_path = sp_path / "superpose.nc" if sp_path.is_dir() else sp_path
+        if not sp_path.is_file():
+            raise _InputError(f"no superposition result at {str(sp_path)!r} (run `tribocell superpose`)")
+        import xarray as xr
+
+        with xr.open_dataset(sp_path, engine="h5netcdf") as f:
+            sp = f.load()
+    elif (src / "superpose.nc").is_file():
+        import xarray as xr
+
+        with xr.open_dataset(src / "superpose.nc", engine="h5netcdf") as f:
+            sp = f.load()
+    try:
+        if args.cases is not None or args.kind == "signal":
+            cases = None
+            if args.cases:
+                cases = [int(c) for c in args.cases.split(",") if c.strip()]
+            fig = plot_study_signals(ds, cases, superpose=sp, alpha=args.alpha)
+            default = "signals.png"
+        else:
+            fig = plot_scan(ds, x=args.x, curve=args.curve, superpose=sp)
+            default = "scan.png"
+    except ValueError as exc:
+        raise _InputError(str(exc)) from None
+    out = Path(args.out) if args.out else (src if src.is_dir() else src.parent) / default
+    save_figure(fig, out)
+    n = int(ds["finished"].sum())
+    print(f"study {ds.attrs.get('study', '?')}: {n} of {ds['finished'].size} cases finished")
+    print(f"wrote {out}")
+    return 0
+
+
+def _sweep(args: argparse.Namespace) -> int:
+    from .study import load_study, run_study
+
+    if args.workers is not None and args.workers < 1:
+        raise _InputError(f"--workers must be at least 1 (got {args.workers})")
+    study = load_study(args.study)  # validates every case before anything starts
+    out = Path(args.out) if args.out else Path("runs") / Path(args.study).stem
+    print(f"study {study.name}: {len(study.cases)} cases ({study.kind}) -> {out}", flush=True)
+    report = run_study(study, out, workers=args.workers, scheduler=args.scheduler, progress=not args.quiet)
+    import xarray as xr
+
+    with xr.open_dataset(report.study_nc, engine="h5netcdf") as ds:
+        unconverged = int((ds["finished"] & ~ds["converged"]).sum())
+    print(f"cases             {report.n_cases} distinct: {len(report.done)} done now, "
+          f"{len(report.skipped)} skipped (finished before), {len(report.failed)} failed, "
+          f"{len(report.not_run)} not run")
+    if unconverged:
+        print(f"not converged     {unconverged} finished case(s) stopped early (see status in study.nc)")
+    for key, reason in list(report.failed.items())[:5]:
+        print(f"failed            {key}: {reason}")
+    if report.interrupted:
+        print("interrupted       finished cases are kept; rerun the same command to resume")
+    print(f"wall time         {report.wall_seconds:.1f} s")
+    print(f"study.nc          {report.study_nc}")
+    if report.superpose_nc:
+        print(f"superpose.nc      {report.superpose_nc}")
+    return 0 if report.complete and not unconverged else 2
+
+
+def _superpose(args: argparse.Namespace) -> int:
+    import numpy as np
+
+    from .plot import plot_superpose, save_figure
+    from .study import SUPERPOSE_NC, load_study, superpose_from_study, superpose_runs
+
+    roles = (args.mean, args.asperity, args.particle)
+    if args.study_dir and any(roles):
+        raise _InputError("give a sweep directory with a [superpose] study, or --mean/--asperity/--particle, not both")
+    alphas = np.linspace(-1.0, 1.0, args.alphas)
+    try:
+        if args.study_dir:
+            src = Path(args.study_dir)
+            study = load_study(src / "study.toml")
+            if not study.superpose:
+                raise _InputError(f"{str(src / 'study.toml')!r} has no [superpose] table")
+            sp = superpose_from_study(study, src, alphas=alphas)
+            if sp is None:
+                raise _InputError(f"the three [superpose] cases of {str(src)!r} are not all finished")
+            out = Path(args.out) if args.out else src
+        else:
+            if not all(roles):
+                raise _InputError("give --mean, --asperity and --particle (three run directories)")
+            sp = superpose_runs(*roles, alphas=alphas)
+            out = Path(args.out) if args.out else Path("runs") / "superpose"
+    except (FileNotFoundError, KeyError) as exc:
+        raise _InputError(f"cannot read the runs: {exc}") from None
+    except ValueError as exc:
+        raise _InputError(str(exc)) from None
+    out.mkdir(parents=True, exist_ok=True)
+    sp.to_netcdf(out / SUPERPOSE_NC, engine="h5netcdf")
+    computed = _read_study_nc(Path(args.scan), "α scan") if args.scan else None
+    try:
+        fig = plot_superpose(sp, computed)
+    except ValueError as exc:
+        raise _InputError(f"--scan: {exc}") from None
+    figure = Path(args.figure) if args.figure else out / "superpose.png"
+    save_figure(fig, figure)
+    p2p = sp["p2p_pred"].values
+    i = int(np.argmin(p2p))
+    print(f"f_bar             {sp.attrs['f_bar']:.6g}")
+    print(f"P2P predicted     {p2p.min():.4g} … {p2p.max():.4g}, smallest at α = {sp['alpha'].values[i]:g}")
+    print(f"wrote             {out / SUPERPOSE_NC}, {figure}")
     return 0
 
 
@@ -81,7 +219,45 @@ def build_parser() -> argparse.ArgumentParser:
     plot.add_argument("result", metavar="RESULT_DIR_OR_NC", help="run directory or result.nc")
     plot.add_argument("--kind", choices=PLOT_KINDS, default="signal", help="what to plot (default: signal)")
     plot.add_argument("--out", metavar="FILE", help="image file (default: mfc.png beside the result)")
+    plot.add_argument("--cases", metavar="I,J,...",
+                      help="study: overlay the MFC signals of these cases (indices in study order)")
+    plot.add_argument("--x", metavar="KEY", help="scan: the swept key on the x axis (default: the first)")
+    plot.add_argument("--curve", metavar="KEY", help="scan: one curve per value of this key (default: the second)")
+    plot.add_argument("--superpose", metavar="DIR_OR_NC",
+                      help="scan: overlay this superposition prediction (default: the study's own, if any)")
+    plot.add_argument("--alpha", type=float, help="signal overlays: also draw the prediction at this α")
     plot.set_defaults(func=_plot)
+
+    sweep = sub.add_parser(
+        "sweep", help="run a parameter study",
+        description="Run every case of a study file (SPEC §7) on dask.distributed and combine them "
+                    "into DIR/study.nc. Finished cases are skipped, so rerunning resumes. Exit code 2 "
+                    "if a case failed, did not converge or the sweep was interrupted.")
+    sweep.add_argument("study", metavar="STUDY.toml", help="study file: base, [set], [grid] or [[cases]]")
+    engine = sweep.add_mutually_exclusive_group()
+    engine.add_argument("--workers", type=int, metavar="N",
+                        help="local worker processes, one thread each (default: the number of CPUs)")
+    engine.add_argument("--scheduler", metavar="ADDRESS",
+                        help="use a running dask scheduler, e.g. tcp://host:8786 (see docs/studies.md)")
+    sweep.add_argument("--out", metavar="DIR", help="sweep directory (default: runs/<study name>)")
+    sweep.add_argument("--quiet", action="store_true", help="no progress bar")
+    sweep.set_defaults(func=_sweep)
+
+    sup = sub.add_parser(
+        "superpose", help="superposition predictor (SPEC §5 item 5)",
+        description="Predict the MFC of the bilateral composite cell for any particle position α from "
+                    "three decoupled runs: f = f̄ + f̃_asp(t) + f̃_par(t + αT/2). Writes superpose.nc "
+                    "and a P2P-vs-α figure.")
+    sup.add_argument("study_dir", nargs="?", metavar="STUDY_DIR",
+                     help="sweep directory of a study with a [superpose] table")
+    sup.add_argument("--mean", metavar="DIR", help="run dir: unilateral homogeneous cell (gives f̄)")
+    sup.add_argument("--asperity", metavar="DIR", help="run dir: bilateral cell without particle")
+    sup.add_argument("--particle", metavar="DIR", help="run dir: unilateral cell, particle at α = 0")
+    sup.add_argument("--scan", metavar="STUDY_DIR", help="overlay a computed α scan (a sweep directory)")
+    sup.add_argument("--alphas", type=int, default=37, metavar="N", help="α points on [-1, 1] (default 37)")
+    sup.add_argument("--out", metavar="DIR", help="output directory (default: STUDY_DIR or runs/superpose)")
+    sup.add_argument("--figure", metavar="FILE", help="figure file (.png, .pdf, .svg; default OUT/superpose.png)")
+    sup.set_defaults(func=_superpose)
     return parser
 
 

@@ -69,3 +69,181 @@ def save_signal_plot(ds_or_result, path: str | Path) -> Path:
     ax = plot_signal(ds_or_result)
     ax.figure.savefig(path, dpi=150)
     return Path(path)
+
+
+# --- study figures -----------------------------------------------------------------
+
+
+def _new_figure(nrows: int = 1, figsize=(6.4, 3.6), sharex: bool = False):
+    fig = Figure(figsize=figsize, layout="constrained")
+    FigureCanvasAgg(fig)
+    axes = fig.subplots(nrows, 1, sharex=sharex, squeeze=False)[:, 0]
+    return fig, axes
+
+
+def _axis_label(ds, key: str) -> str:
+    attrs = ds[key].attrs if key in ds.variables else {}
+    name, units = attrs.get("long_name", key), attrs.get("units", "")
+    return f"{name} ({'–' if units in ('1', '') else units})"
+
+
+def _value_text(value) -> str:
+    if isinstance(value, float | np.floating):
+        return f"{float(value):g}"
+    return str(value)
+
+
+def _swept_keys(ds) -> list[str]:
+    import json
+
+    return list(json.loads(ds.attrs.get("swept_keys", "[]")))
+
+
+def scan_table(ds, x: str | None = None, curve: str | None = None) -> tuple[str, str | None, list]:
+    """A study Dataset as curves:
+    ``(x, curve, [(curve values, x, p2p, afc, converged, regularized), ...])``.
+
+    ``x`` defaults to the first swept key, ``curve`` to the second (one curve per value;
+    further swept keys split the curves further). Works for grid and [[cases]] studies.
+    """
+    keys = _swept_keys(ds)
+    if not keys:
+        raise ValueError("the study sweeps no key: nothing to scan")
+    x = x or keys[0]
+    if x not in keys:
+        raise ValueError(f"{x!r} is not a swept key of the study (swept: {', '.join(keys)})")
+    rest = [k for k in keys if k != x]
+    curve = curve or (rest[0] if rest else None)
+    others = [k for k in rest if k != curve]
+    flat = ds.drop_dims("step") if "step" in ds.dims else ds
+    if "case" not in flat.dims:
+        flat = flat.stack(case=list(flat.dims))
+    groups: dict = {}
+    for i in range(flat.sizes["case"]):
+        row = flat.isel(case=i)
+        label_parts = [row[k].item() for k in ([curve] if curve else []) + others]
+        gkey = tuple(label_parts)
+        reg = int(row["regularized_steps"]) if "regularized_steps" in row else 0
+        groups.setdefault(gkey, []).append(
+            (row[x].item(), float(row["p2p"]), float(row["afc"]), bool(row["converged"]), reg > 0))
+    curves = []
+    for gkey, pts in groups.items():
+        pts.sort(key=lambda p: p[0])
+        xs, p2p, afc, conv, reg = (np.array(v) for v in zip(*pts))
+        curves.append((gkey, xs, p2p, afc, conv, reg))
+    return x, curve, curves
+
+
+def plot_scan(ds, x: str | None = None, curve: str | None = None, superpose=None) -> Figure:
+    """P2P-MFC (top) and AFC (bottom) against the first swept key, one curve per value
+    of the second. Unconverged runs: open markers; runs with inertia-regularized steps:
+    squares; failed cases are left out.
+    ``superpose``: a superposition Dataset (``p2p_pred``/``afc_pred`` over ``alpha``)
+    drawn dashed when the x key is the particle position α.
+    """
+    x, curve, curves = scan_table(ds, x, curve)
+    fig, (ax_p, ax_a) = _new_figure(2, figsize=(6.4, 6.0), sharex=True)
+    keys = _swept_keys(ds)
+    others = [k for k in keys if k not in (x, curve)]
+    for i, (gkey, xs, p2p, afc, conv, reg) in enumerate(curves):
+        color = f"C{i % 10}"
+        names = ([curve] if curve else []) + others
+        label = ", ".join(f"{ds[k].attrs.get('long_name', k)} = {_value_text(v)}" for k, v in zip(names, gkey))
+        numeric = np.issubdtype(np.asarray(xs).dtype, np.number)
+        xv = xs if numeric else np.arange(len(xs))
+        for ax, y in ((ax_p, p2p), (ax_a, afc)):
+            ax.plot(xv, y, "-", color=color, lw=1.2, label=label or None)
+            ax.plot(xv[conv & ~reg], y[conv & ~reg], "o", color=color, ms=4)
+            if (conv & reg).any():
+                ax.plot(xv[conv & reg], y[conv & reg], "s", color=color, ms=5)
+            if (~conv).any():
+                ax.plot(xv[~conv], y[~conv], "o", mfc="none", color=color, ms=5)
+        if not numeric:
+            ax_a.set_xticks(xv, [str(v) for v in xs])
+    if superpose is not None and x == "master.particle.alpha":
+        a = superpose["alpha"].values
+        ax_p.plot(a, superpose["p2p_pred"].values, "--", color="k", lw=1.2, label="superposition")
+        ax_a.plot(a, superpose["afc_pred"].values, "--", color="k", lw=1.2, label="superposition (f̄)")
+    ax_p.set_ylabel("P2P-MFC (–)")
+    ax_a.set_ylabel("AFC (–)")
+    ax_a.set_xlabel(_axis_label(ds, x))
+    if any((~c[4]).any() for c in curves):
+        ax_p.plot([], [], "o", mfc="none", color="0.4", label="not converged")
+    if any(c[5].any() for c in curves):
+        ax_p.plot([], [], "s", color="0.4", label="inertia-regularized")
+    for ax in (ax_p, ax_a):
+        ax.grid(True, color="0.9")
+        if ax.get_legend_handles_labels()[0]:
+            ax.legend(loc="best", fontsize="small")
+    title = ds.attrs.get("study", "")
+    if title:
+        ax_p.set_title(title)
+    return fig
+
+
+def plot_study_signals(ds, cases=None, superpose=None, alpha=None) -> Figure:
+    """MFC against t/T of chosen cases of a study (flat indices in study order; default:
+    up to the first 8), sliding steps only. With ``superpose`` and ``alpha``, the
+    predicted signal for that α is drawn dashed over the same t/T range.
+    """
+    keys = _swept_keys(ds)
+    flat = ds if "case" in ds.dims else ds.stack(case=[d for d in ds.dims if d != "step"])
+    n = flat.sizes["case"]
+    cases = list(range(min(n, 8))) if cases is None else list(cases)
+    bad = [c for c in cases if not 0 <= c < n]
+    if bad:
+        raise ValueError(f"case index {bad[0]} out of range (the study has {n} cases, 0…{n - 1})")
+    fig, (ax,) = _new_figure(1, figsize=(6.4, 3.8))
+    tmax = 0.0
+    for j, c in enumerate(cases):
+        row = flat.isel(case=c)
+        sliding = row["sliding"].values.astype(bool)
+        t, f = row["t_over_T"].values[sliding], row["mfc"].values[sliding]
+        parts = [f"{row[k].attrs.get('long_name', k)} = {_value_text(row[k].item())}" for k in keys]
+        if "label" in row.coords and str(row["label"].item()):
+            parts = [str(row["label"].item())]
+        ax.plot(t, f, lw=1.2, color=f"C{j % 10}", label=", ".join(parts) or f"case {c}")
+        if t.size:
+            tmax = max(tmax, float(t.max()))
+    if superpose is not None and alpha is not None:
+        i = int(np.argmin(np.abs(superpose["alpha"].values - alpha)))
+        phase = superpose["phase"].values
+        pred = superpose["mfc_pred"].values[i]
+        reps = int(np.ceil(tmax)) or 1
+        tt = np.concatenate([phase + k for k in range(reps)] + [[reps]])
+        ff = np.concatenate([pred] * reps + [pred[:1]])
+        a = float(superpose["alpha"].values[i])
+        ax.plot(tt, ff, "--", color="k", lw=1.0, label=f"superposition, α = {a:g}")
+    ax.set_xlabel("normalized time t/T (passes)")
+    ax.set_ylabel("MFC = $F_x/F_y$ (–)")
+    ax.grid(True, color="0.9")
+    if ax.get_legend_handles_labels()[0]:
+        ax.legend(loc="best", fontsize="small")
+    return fig
+
+
+def plot_superpose(sp, computed=None) -> Figure:
+    """Predicted P2P-MFC against α (line); ``computed``: a study Dataset scanned over α,
+    drawn as markers (one set per value of its other swept key)."""
+    fig, (ax,) = _new_figure(1, figsize=(6.4, 3.8))
+    ax.plot(sp["alpha"].values, sp["p2p_pred"].values, "-", color="k", lw=1.4, label="superposition")
+    if computed is not None:
+        _, curve, curves = scan_table(computed, "master.particle.alpha")
+        for i, (gkey, xs, p2p, *_) in enumerate(curves):
+            label = "computed" + (f", {computed[curve].attrs.get('long_name', curve)} = "
+                                  f"{_value_text(gkey[0])}" if curve else "")
+            ax.plot(xs, p2p, "o", color=f"C{i % 10}", ms=4, label=label)
+    ax.set_xlabel("particle position α (–)")
+    ax.set_ylabel("P2P-MFC (–)")
+    ax.set_title(f"superposition predictor, f̄ = {sp.attrs.get('f_bar', float('nan')):.4g}")
+    ax.grid(True, color="0.9")
+    ax.legend(loc="best", fontsize="small")
+    return fig
+
+
+def save_figure(fig: Figure, path: str | Path) -> Path:
+    """Write a figure; the format follows the suffix (.png at 200 dpi, .pdf/.svg vector)."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=200)
+    return path

@@ -10,6 +10,7 @@ it is the second half of the sliding, t/T ≥ passes / 2.
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -63,3 +64,94 @@ def summarize(result) -> dict:
         "n_steady": int(mask.sum()),
         "steady_from": steady_start(passes),
     }
+
+
+# --- superposition predictor (SPEC §5 item 5) ---------------------------------------
+#
+# f_approx(t) = f̄ + f̃_asp(t) + f̃_par(t + s(α) T): f̄ the AFC of the unilateral
+# homogeneous cell, f̃_asp the oscillating part of the bilateral cell without particle,
+# f̃_par that of the unilateral cell with the particle at α = 0.
+#
+# Shift convention. α runs over one cell width: the centre is at x = W/2 (1 + α), so
+# α = −1 and α = +1 are a full width W apart (the same cell). A particle moved by
+# ΔX = αW/2 in the sliding direction reaches a given position over the slave's texture
+# a time ΔX / v̄ = αT/2 earlier than the particle at α = 0; its signal is the α = 0
+# signal advanced by that time:
+#
+#     f̃_par,α(t) = f̃_par,0(t + s T),   s = direction · α / 2   (in periods)
+#
+# (direction = −1 for sliding to the left). SPEC §5 writes the shift as "t + αT"; we
+# read α there in the same units as everywhere else, a full period per Δα = 2, which
+# makes the prediction at α = −1 and α = +1 differ by exactly one period T of the
+# periodic f̃_par: they coincide, as the cells do.
+
+
+@dataclass(frozen=True)
+class PeriodicSignal:
+    """The oscillating part of a steady signal, folded onto one period.
+
+    ``phase`` ∈ [0, 1) (sorted, t/T mod 1), ``values`` = signal − ``mean``, where
+    ``mean`` is the period average of the periodic piecewise-linear interpolant.
+    Calling it evaluates the interpolant at any t/T (periodically).
+    """
+
+    phase: np.ndarray
+    values: np.ndarray
+    mean: float
+
+    def __call__(self, t_over_T) -> np.ndarray:
+        t = np.mod(np.asarray(t_over_T, dtype=float), 1.0)
+        return np.interp(t, self.phase, self.values, period=1.0)
+
+
+def periodic_part(t_over_T, signal, min_span: float = 1.0) -> PeriodicSignal:
+    """Fold a steady signal onto one period and remove its period mean.
+
+    The samples must cover at least ``min_span`` periods (default one full period);
+    samples at the same phase (several periods) are averaged. Steps may be non-uniform.
+    """
+    t = np.asarray(t_over_T, dtype=float)
+    f = np.asarray(signal, dtype=float)
+    if t.shape != f.shape or t.ndim != 1:
+        raise ValueError("t_over_T and signal must be 1-D arrays of the same length")
+    ok = np.isfinite(t) & np.isfinite(f)
+    t, f = t[ok], f[ok]
+    if t.size < 2 or t.max() - t.min() < min_span - _TOL:
+        span = t.max() - t.min() if t.size else 0.0
+        raise ValueError(f"the steady signal spans {span:.4g} periods; at least {min_span:g} needed")
+    phase = np.round(np.mod(t, 1.0), 12) % 1.0
+    uniq, inverse = np.unique(phase, return_inverse=True)
+    folded = np.bincount(inverse, weights=f) / np.bincount(inverse)
+    # period mean of the periodic linear interpolant (closing segment included)
+    xp = np.append(uniq, uniq[0] + 1.0)
+    fp = np.append(folded, folded[0])
+    mean = float(np.sum(0.5 * (fp[1:] + fp[:-1]) * np.diff(xp)))
+    return PeriodicSignal(phase=uniq, values=folded - mean, mean=mean)
+
+
+def alpha_shift(alpha, direction: int = 1):
+    """Time shift s (in periods) of the particle signal for position α: direction · α / 2."""
+    return direction * np.asarray(alpha, dtype=float) / 2.0
+
+
+def superpose(f_bar: float, asperity: PeriodicSignal, particle: PeriodicSignal, alpha: float,
+              t_over_T, direction: int = 1) -> np.ndarray:
+    """Predicted MFC at ``t_over_T``: f̄ + f̃_asp(t) + f̃_par(t + sT), s = direction·α/2."""
+    t = np.asarray(t_over_T, dtype=float)
+    return f_bar + asperity(t) + particle(t + alpha_shift(alpha, direction))
+
+
+def superpose_p2p(asperity: PeriodicSignal, particle: PeriodicSignal, alphas,
+                  direction: int = 1) -> np.ndarray:
+    """Predicted P2P-MFC for each α (f̄ does not matter).
+
+    Exact for the piecewise-linear interpolants: the extremes of their sum lie on the
+    union of both sets of breakpoints.
+    """
+    out = []
+    for a in np.atleast_1d(np.asarray(alphas, dtype=float)):
+        s = float(alpha_shift(a, direction))
+        points = np.concatenate([asperity.phase, np.mod(particle.phase - s, 1.0)])
+        f = asperity(points) + particle(points + s)
+        out.append(float(f.max() - f.min()))
+    return np.array(out)
