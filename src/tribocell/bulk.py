@@ -16,7 +16,8 @@ def assemble_bulk(u, conn, dNdX, wdet, model, Kq, Gq, dof0, want_matrix, f_out, 
     """Internal forces (added to f_out) and element matrices ke_out of one body.
 
     u: full displacement vector of all bodies; dof0: offset of this body's dofs.
-    Kq, Gq: (n_el, n_q) moduli at quadrature points (MPa); model: material id.
+    Kq, Gq: (n_el, n_q) moduli at quadrature points (MPa); model: (n_el, n_q) material
+    ids (:data:`tribocell.materials.MODELS`), so a particle may have its own model.
     Returns (strain energy, minimum J). The minimum J ≤ 0 flags an inverted element.
     """
     n_el, n_q, n_loc = dNdX.shape[0], dNdX.shape[1], dNdX.shape[2]
@@ -40,7 +41,7 @@ def assemble_bulk(u, conn, dNdX, wdet, model, Kq, Gq, dof0, want_matrix, f_out, 
                 for i in range(2):
                     for j in range(2):
                         F[i, j] += u[d + i] * dNdX[e, q, a, j]
-            psi, J = stress_tangent(model, Kq[e, q], Gq[e, q], F, P, A)
+            psi, J = stress_tangent(model[e, q], Kq[e, q], Gq[e, q], F, P, A)
             if J < jmin:
                 jmin = J
             if J <= 0.0:

@@ -270,35 +270,68 @@ def _round_half_up(x: float) -> int:
     return int(math.floor(x + 0.5))
 
 
+def _lowest_allowed_centre(master: Master, width: float, x: float, r: float) -> float:
+    """µm above the mean contact line: the lowest centre height at which the circle of
+    radius r centred at x stays above the master's contact profile h_m (SPEC §2)."""
+    import numpy as np
+
+    from .texture import FourierProfile  # light: numpy only
+
+    h = FourierProfile.sinusoid(master.texture.rms, width, peak_up=False)
+    if h.is_flat:
+        return r
+    # the circle is clear of the profile iff y_c > h(x_c + r sin θ) + r cos θ for every θ
+    th = np.linspace(-0.5 * np.pi, 0.5 * np.pi, 4001)
+    need = h(x + r * np.sin(th)) + r * np.cos(th)
+    i = int(np.argmax(need))
+    fine = np.linspace(th[max(i - 1, 0)], th[min(i + 1, th.size - 1)], 201)
+    return float(max(need[i], np.max(h(x + r * np.sin(fine)) + r * np.cos(fine))))
+
+
 def _particle_problems(master: Master, width: float) -> list[str]:
-    """The particles must lie inside the master and must not overlap."""
+    """Each particle must lie inside the master: above its contact surface (the texture
+    profile, not just its mean line), below its top, clear of its own periodic image,
+    and clear of the other particles and their periodic images."""
     problems = []
     many = master.particle is None
     circles = []
     for i, p in enumerate(master.all_particles):
         key = f"master.particles[{i}]" if many else "master.particle"
+        size_key = f"{key}.radius" if p.radius is not None else (f"{key}.vf" if p.vf is not None
+                                                                   else f"{key}.radius (default)")
         r = p.radius_in(width, master.height)
         x, y = p.centre(width)
-        low, high = master.texture.amplitude + r, master.height - r
-        if not low < y < high:
-            problems.append(
-                f"{key}: the circle (radius {r:.4g} µm, centre {y:.4g} µm above the mean"
-                f" contact line = {PARTICLE_BASE_HEIGHT:g} + shift) must lie inside the"
-                f" master, between its texture crest at {master.texture.amplitude:.4g} µm"
-                f" and its top at master.height = {master.height:g} µm"
-                + (
-                    f" (allowed {low - PARTICLE_BASE_HEIGHT:.4g} < {key}.shift"
-                    f" < {high - PARTICLE_BASE_HEIGHT:.4g})"
-                    if low < high
-                    else " (the particle is too large for this master: reduce vf or radius)"
-                )
-            )
         circles.append((key, x, y, r))
+        if 2.0 * r >= width:
+            problems.append(
+                f"{size_key}: the particle's diameter {2 * r:.4g} µm must be below the cell width"
+                f" cell.width = {width:g} µm, or it overlaps its own periodic image"
+                f" (allowed radius < {0.5 * width:.4g} µm)")
+            continue
+        low = _lowest_allowed_centre(master, width, x, r)
+        high = master.height - r
+        if low >= high:
+            problems.append(
+                f"{size_key}: the particle (radius {r:.4g} µm) is too large for this master: it does"
+                f" not fit between the contact surface and the top (master.height ="
+                f" {master.height:g} µm); allowed radius < about {min(master.height - y, y - (low - r)):.4g} µm"
+                " at this centre, or raise master.height")
+        elif not low < y < high:
+            where = "crosses the master's contact surface" if y <= low else "crosses the master's top"
+            problems.append(
+                f"{key}.shift = {p.shift:g} µm: the particle (radius {r:.4g} µm, centre at x ="
+                f" {x:.4g} µm, {y:.4g} µm = {PARTICLE_BASE_HEIGHT:g} + shift above the mean contact"
+                f" line) {where} (allowed {low - PARTICLE_BASE_HEIGHT:.4g} < {key}.shift"
+                f" < {high - PARTICLE_BASE_HEIGHT:.4g} µm at this alpha and size)")
     for i, (ka, xa, ya, ra) in enumerate(circles):
         for kb, xb, yb, rb in circles[i + 1 :]:
             dx = (xa - xb) - width * round((xa - xb) / width)  # nearest periodic image
-            if math.hypot(dx, ya - yb) <= ra + rb:
-                problems.append(f"{ka} and {kb} overlap (periodically in x)")
+            dist = math.hypot(dx, ya - yb)
+            if dist <= ra + rb:
+                problems.append(
+                    f"{ka} and {kb} overlap (periodically in x): their centres are {dist:.4g} µm"
+                    f" apart, they need more than ra + rb = {ra + rb:.4g} µm; move {kb}.alpha"
+                    f" (x = W/2 (1 + alpha), allowed −1 ≤ alpha ≤ 1) or {kb}.shift, or make them smaller")
     return problems
 
 

@@ -37,7 +37,7 @@ from .texture import FourierProfile
 class Body:
     mesh: BodyMesh
     dof0: int
-    model: int
+    model: np.ndarray  # (n_el, n_q) material ids (materials.MODELS) per quadrature point
     Kq: np.ndarray
     Gq: np.ndarray
 
@@ -80,8 +80,14 @@ class Model:
         master_mesh = build_mesh(mmap, tuple(cfg.master.elements), p, p + 1)
         self.slave = self._body(slave_mesh, 0, cfg.slave)
         self.master = self._body(master_mesh, self.slave.n_dofs, cfg.master)
-        if phase_fn is not None:  # heterogeneous master: moduli per quadrature point
-            self.master.Kq, self.master.Gq = phase_fn(master_mesh)
+        if phase_fn is None and cfg.master.all_particles:
+            from .phase import phase_fn as particle_phase  # theory §10
+
+            phase_fn = particle_phase(cfg)
+        if phase_fn is not None:  # heterogeneous master: moduli (and material ids) per point
+            self.master.Kq, self.master.Gq, *ids = phase_fn(master_mesh)
+            if ids:
+                self.master.model = ids[0]
         self.n_full = self.slave.n_dofs + self.master.n_dofs
         h_m = self.W / cfg.master.elements[1]
         G_m = cfg.master.shear_modulus
@@ -97,7 +103,8 @@ class Model:
     def _body(mesh, dof0, bcfg):
         K = bcfg.bulk_ratio * bcfg.shear_modulus
         shape = mesh.wdet.shape
-        return Body(mesh, dof0, MODELS[bcfg.material], np.full(shape, K), np.full(shape, bcfg.shear_modulus))
+        return Body(mesh, dof0, np.full(shape, MODELS[bcfg.material], np.int64), np.full(shape, K),
+                    np.full(shape, bcfg.shear_modulus))
 
     # ------------------------------------------------------------ numbering
     def _number_dofs(self):

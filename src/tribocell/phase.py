@@ -1,0 +1,232 @@
+"""Particles → material phase at the master's quadrature points (docs/theory.md §10).
+
+Each Gauss point q of the master owns a *tile* of its element: the tensor product of
+the intervals that the cumulative Gauss weights cut out of the element's parameter
+ranges (the tile's parametric area is exactly w_q, and it holds its Gauss point).
+The particle volume fraction of a tile,
+
+    φ_q = |tile ∩ particles| / |tile|        (physical areas, µm²),
+
+is integrated exactly up to round-off, not sampled: for fixed x the master map is
+affine in η, so the length of a vertical tile column inside a circle is a closed-form
+expression of x; the remaining integral over x is done in the angle θ of the
+substitution x = x_c + r sin θ (which removes the square-root end points), split at
+every kink (where the circle crosses a tile edge), with Gauss points on each smooth
+piece. Hence the particle area is πr² to round-off and φ depends smoothly on the
+particle position (α, d): nothing hops from one point to the next.
+
+The moduli at q mix the phases arithmetically,
+
+    G_q = G_m + Σ_c φ_{c,q} (G_c − G_m),   K_q likewise,
+
+which is the exact tile integral of the strain energy when F is uniform over the tile:
+both energies of :mod:`tribocell.materials` are linear in (K, G). With MR = 1 the
+difference G_c − G_m is exactly 0, so the homogeneous moduli come back bit for bit.
+A point mixing two different material models takes the model of its largest phase.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from .materials import MODELS
+
+#: Gauss points on each smooth piece of the θ-integral (the pieces are short)
+_PIECE_POINTS = 8
+#: samples of θ over the circle to bracket the crossings of arcs and tile edges
+_BRACKET_SAMPLES = 4001
+
+
+@dataclass(frozen=True)
+class Circle:
+    """A particle in the master's physical reference frame (µm, MPa)."""
+
+    x: float  # centre, before periodic wrapping (0 ≤ x ≤ W)
+    y: float  # centre height in the cell frame (the master's mean contact line is at map.offset)
+    r: float
+    shear_modulus: float
+    bulk_modulus: float
+    model: int  # materials.MODELS id
+
+
+@dataclass
+class Phase:
+    """Particle fractions at the master's quadrature points."""
+
+    circles: list[Circle]
+    phi: np.ndarray  # (n_circles, n_el, n_q) fraction of each quadrature tile inside circle c
+    area: np.ndarray  # (n_circles,) µm², exact particle area inside the master (integrated)
+    tile_area: np.ndarray  # (n_el, n_q) µm², physical area of each tile
+
+    @property
+    def fraction(self) -> np.ndarray:
+        """(n_el, n_q) total particle fraction of each tile."""
+        return self.phi.sum(axis=0)
+
+    def quadrature_area(self, wdet: np.ndarray) -> np.ndarray:
+        """(n_circles,) µm², particle areas as the bulk quadrature sees them: Σ_q wdet φ."""
+        return np.einsum("ceq,eq->c", self.phi, wdet)
+
+    def moduli(self, K_m: float, G_m: float, model_m: int):
+        """(Kq, Gq, model_q) arrays of shape (n_el, n_q); MR = 1 gives K_m, G_m exactly."""
+        shape = self.phi.shape[1:]
+        Kq = np.full(shape, K_m)
+        Gq = np.full(shape, G_m)
+        for c, phi in zip(self.circles, self.phi):
+            Kq += phi * (c.bulk_modulus - K_m)
+            Gq += phi * (c.shear_modulus - G_m)
+        model_q = np.full(shape, model_m, np.int64)
+        if any(c.model != model_m for c in self.circles):
+            weights = np.concatenate([(1.0 - self.fraction)[None], self.phi])
+            ids = np.array([model_m] + [c.model for c in self.circles], np.int64)
+            model_q = ids[np.argmax(weights, axis=0)]
+        return Kq, Gq, model_q
+
+
+def particle_circles(cfg, master_map) -> list[Circle]:
+    """Circles of a resolved config's particles (SPEC §2): centre x = W/2 (1 + α),
+    y = mean contact line + 0.3 µm + d; K_p = bulk_ratio · G_p, G_p = MR · G_m."""
+    m = cfg.master
+    W = cfg.cell.width
+    out = []
+    for p in m.all_particles:
+        x, y_rel = p.centre(W)
+        G = p.mr * m.shear_modulus
+        material = p.material or m.material
+        out.append(Circle(x, master_map.offset + y_rel, p.radius_in(W, m.height), G,
+                          m.bulk_ratio * G, MODELS[material]))
+    return out
+
+
+def _tile_edges(n_elements: int, n_gauss: int) -> np.ndarray:
+    """Parameter values of the tile edges on [0, 1] (n_elements · n_gauss + 1)."""
+    _, w = np.polynomial.legendre.leggauss(n_gauss)
+    cum = np.concatenate([[0.0], np.cumsum(w) / 2.0])
+    cum[-1] = 1.0
+    e = np.arange(n_elements)[:, None]
+    edges = ((e + cum[None, :-1]) / n_elements).ravel()
+    return np.append(edges, 1.0)
+
+
+def _gauss_on(a: np.ndarray, b: np.ndarray, n: int):
+    """Points and weights of an n-point Gauss rule on each interval [a_i, b_i]."""
+    g, w = np.polynomial.legendre.leggauss(n)
+    half = 0.5 * (b - a)
+    pts = 0.5 * (a + b)[:, None] + half[:, None] * g[None, :]
+    return pts, half[:, None] * w[None, :]
+
+
+def _crossings(bmap, eta_edges, xc, yc, r, th_lo, th_hi) -> np.ndarray:
+    """θ where the circle's upper or lower arc crosses a tile edge η = const."""
+    th = np.linspace(th_lo, th_hi, _BRACKET_SAMPLES)
+    x = xc + r * np.sin(th)
+    hx = bmap.profile(x)
+    # edge curves Y_e(x) = c + h(x)(1 − η_e) + H η_e, shape (n_theta, n_edges)
+    Ye = bmap.offset + hx[:, None] * (1.0 - eta_edges[None, :]) + bmap.height * eta_edges[None, :]
+    roots = []
+    for sign in (1.0, -1.0):
+        f = yc + sign * r * np.cos(th)[:, None] - Ye
+        i, j = np.nonzero(np.signbit(f[:-1]) != np.signbit(f[1:]))
+        if i.size == 0:
+            continue
+        a, b = th[i], th[i + 1]
+        fa = f[i, j]
+        eta = eta_edges[j]
+        for _ in range(60):  # bisection: robust and, vectorized, cheap
+            mid = 0.5 * (a + b)
+            xm = xc + r * np.sin(mid)
+            fm = yc + sign * r * np.cos(mid) - (bmap.offset + bmap.profile(xm) * (1.0 - eta)
+                                                + bmap.height * eta)
+            left = np.signbit(fm) == np.signbit(fa)
+            a = np.where(left, mid, a)
+            fa = np.where(left, fm, fa)
+            b = np.where(left, b, mid)
+        roots.append(0.5 * (a + b))
+    return np.concatenate(roots) if roots else np.zeros(0)
+
+
+def _circle_tiles(bmap, x_edges, eta_edges, xc, yc, r) -> np.ndarray:
+    """∫ of the circle's indicator over each tile (n_xtiles, n_etatiles), µm²."""
+    W = bmap.width
+    out = np.zeros((len(x_edges) - 1, len(eta_edges) - 1))
+    if xc + r <= 0.0 or xc - r >= W:
+        return out
+    th_lo = np.arcsin(np.clip(-xc / r, -1.0, 1.0))
+    th_hi = np.arcsin(np.clip((W - xc) / r, -1.0, 1.0))
+    inside = x_edges[(x_edges > xc - r) & (x_edges < xc + r)]
+    breaks = np.concatenate([[th_lo, th_hi], np.arcsin(np.clip((inside - xc) / r, -1.0, 1.0)),
+                             _crossings(bmap, eta_edges, xc, yc, r, th_lo, th_hi)])
+    breaks = np.unique(np.clip(breaks, th_lo, th_hi))
+    a, b = breaks[:-1], breaks[1:]
+    keep = b > a
+    a, b = a[keep], b[keep]
+    th, w = _gauss_on(a, b, _PIECE_POINTS)  # (n_pieces, n_points)
+    x = xc + r * np.sin(th)
+    half = r * np.cos(th)  # half chord; also dx/dθ
+    hx = bmap.profile(x)
+    Ye = (bmap.offset + hx[..., None] * (1.0 - eta_edges) + bmap.height * eta_edges)
+    lo = np.maximum(Ye[..., :-1], (yc - half)[..., None])
+    hi = np.minimum(Ye[..., 1:], (yc + half)[..., None])
+    L = np.clip(hi - lo, 0.0, None)  # (n_pieces, n_points, n_etatiles)
+    piece = np.einsum("pk,pk,pkj->pj", w, half, L)
+    col = np.clip(np.searchsorted(x_edges, xc + r * np.sin(0.5 * (a + b))) - 1, 0, len(x_edges) - 2)
+    np.add.at(out, col, piece)
+    return out
+
+
+def tile_areas(bmap, x_edges, eta_edges) -> np.ndarray:
+    """(n_xtiles, n_etatiles) µm², ∫ (H − h(x)) dx · Δη over each tile."""
+    x, w = _gauss_on(x_edges[:-1], x_edges[1:], _PIECE_POINTS)
+    col = np.sum(w * (bmap.height - bmap.profile(x)), axis=1)
+    return col[:, None] * np.diff(eta_edges)[None, :]
+
+
+def _to_quadrature(tiles: np.ndarray, nx: int, ny: int, ng: int) -> np.ndarray:
+    """(nx·ng, ny·ng) tile array → (n_el, n_q) with el = a + nx b, q = qa + ng qb."""
+    t = tiles.reshape(nx, ng, ny, ng).transpose(2, 0, 3, 1)
+    return t.reshape(ny * nx, ng * ng)
+
+
+def build_phase(circles: list[Circle], bmap, elements: tuple[int, int], n_gauss: int) -> Phase:
+    """Particle fractions of the quadrature tiles of the master mesh ``build_mesh(bmap,
+    elements, degree, n_gauss)``; a circle crossing x = 0 or x = W wraps around."""
+    ny, nx = elements
+    W = bmap.width
+    x_edges = W * _tile_edges(nx, n_gauss)
+    eta_edges = _tile_edges(ny, n_gauss)
+    area_t = tile_areas(bmap, x_edges, eta_edges)
+    phis, areas = [], []
+    for c in circles:
+        inside = np.zeros_like(area_t)
+        for k in (-1, 0, 1):  # periodic images
+            inside += _circle_tiles(bmap, x_edges, eta_edges, c.x + k * W, c.y, c.r)
+        areas.append(inside.sum())
+        phis.append(_to_quadrature(np.clip(inside / area_t, 0.0, 1.0), nx, ny, n_gauss))
+    phi = np.array(phis).reshape(len(circles), nx * ny, n_gauss * n_gauss)
+    return Phase(list(circles), phi, np.array(areas), _to_quadrature(area_t, nx, ny, n_gauss))
+
+
+def master_phase(cfg, master_map=None, n_gauss: int | None = None) -> Phase:
+    """The Phase of a resolved config's particles on its master mesh."""
+    if master_map is None:
+        from .model import body_maps
+
+        master_map = body_maps(cfg)[1]
+    if n_gauss is None:
+        n_gauss = cfg.solver.degree + 1  # as Model builds the master mesh
+    return build_phase(particle_circles(cfg, master_map), master_map, tuple(cfg.master.elements), n_gauss)
+
+
+def phase_fn(cfg):
+    """``Model``'s hook: mesh → (Kq, Gq, model_q) for the particles of ``cfg``."""
+    m = cfg.master
+
+    def fn(mesh):
+        n_gauss = math.isqrt(mesh.wdet.shape[1])
+        ph = master_phase(cfg, mesh.map, n_gauss)
+        return ph.moduli(m.bulk_ratio * m.shear_modulus, m.shear_modulus, MODELS[m.material])
+
+    return fn

@@ -1,0 +1,208 @@
+"""Composite master (SPEC §2 Particle, issue 3): phase at quadrature points, geometry
+validation, and the particle physics of SPEC §6 on gentle 10 µm cells."""
+
+import math
+
+import numpy as np
+import pytest
+from conftest import GENTLE, cell
+
+from tribocell.bulk import assemble_bulk
+from tribocell.config import Config, ConfigError
+from tribocell.geometry import build_mesh
+from tribocell.model import Model, body_maps
+from tribocell.phase import master_phase
+from tribocell.simulate import simulate
+
+#: a particle of VF 0.25 centred in the 6 µm master of the gentle cell
+GENTLE_PARTICLE = {"mr": 8.0, "shift": 2.7, "vf": 0.25}
+
+
+def _mesh(cfg):
+    return build_mesh(body_maps(cfg)[1], tuple(cfg.master.elements), cfg.solver.degree, cfg.solver.degree + 1)
+
+
+# ------------------------------------------------------------------ phase
+
+
+@pytest.mark.parametrize(
+    "over, tol",
+    [
+        ({"master.particle.mr": 8.0}, 1e-12),  # default cell, particle under the asperity tip
+        ({"master.particle": {"mr": 8.0, "alpha": -1.0}}, 1e-12),  # on the boundary: wraps
+        ({"master.particle": {"mr": 0.25, "alpha": 0.93, "radius": 0.15}}, 1e-12),  # partly wrapped
+        ({"master.particle": {"mr": 8.0, "alpha": 0.37}, "master.texture.rms": 0.04}, 1e-4),  # curved map
+        ({"master.particles": [{"mr": 2.0, "alpha": -0.6, "radius": 0.12},
+                               {"mr": 0.5, "alpha": 0.45, "radius": 0.2, "shift": 0.05}],
+          "master.elements": [30, 20]}, 1e-12),
+    ],
+)
+def test_particle_area_is_pi_r_squared(over, tol):
+    cfg = Config().with_overrides(over).resolve()
+    ph = master_phase(cfg)
+    mesh = _mesh(cfg)
+    exact = np.array([math.pi * c.r**2 for c in ph.circles])
+    np.testing.assert_allclose(ph.area, exact, rtol=1e-12)  # the integrated indicator
+    # as the bulk quadrature sees it (the cut elements included): exact on a flat master,
+    # within the Gauss rule's own error of the element areas on a textured one
+    np.testing.assert_allclose(ph.quadrature_area(mesh.wdet), exact, rtol=tol)
+    cut = (ph.fraction > 1e-9) & (ph.fraction < 1 - 1e-9)
+    assert cut.sum() > 50  # the boundary runs through many quadrature tiles
+    assert ph.fraction.min() >= 0.0 and ph.fraction.max() <= 1.0
+
+
+def test_wrapped_particle_appears_on_both_sides():
+    cfg = Config().with_overrides({"master.particle": {"mr": 8.0, "alpha": -1.0}}).resolve()
+    ph = master_phase(cfg)
+    x = _mesh(cfg).Xq[..., 0]
+    left = np.sum(ph.fraction * ph.tile_area * (x < 0.5))
+    right = np.sum(ph.fraction * ph.tile_area * (x > 0.5))
+    assert left == pytest.approx(right, rel=1e-9)  # the circle centred on x = 0 ≡ W
+    assert left == pytest.approx(0.5 * ph.area[0], rel=1e-9)
+
+
+def test_alpha_minus_one_and_plus_one_give_the_same_phase():
+    a, b = (master_phase(Config().with_overrides({"master.particle": {"mr": 8.0, "alpha": s}}).resolve())
+            for s in (-1.0, 1.0))
+    np.testing.assert_allclose(a.phi, b.phi, rtol=0, atol=1e-12)
+
+
+def test_mr_one_reproduces_the_homogeneous_master_bit_for_bit():
+    base = cell(GENTLE)
+    hom = Model(base.resolve())
+    comp = Model(base.with_overrides({"master.particle": dict(GENTLE_PARTICLE, mr=1.0)}).resolve())
+    for name in ("Kq", "Gq", "model"):
+        assert np.array_equal(getattr(hom.master, name), getattr(comp.master, name))
+    rng = np.random.default_rng(3)
+    q = 1e-3 * rng.standard_normal(hom.n)
+    cs_h, cs_c = hom.initial_state(), comp.initial_state()
+    eh, ec = hom.evaluate(q, 0.4, 1.0, cs_h), comp.evaluate(q, 0.4, 1.0, cs_c)
+    assert np.array_equal(eh.R, ec.R) and np.array_equal(eh.K.data, ec.K.data)
+    assert eh.energy == ec.energy
+    # and a stiff particle does change them
+    stiff = Model(base.with_overrides({"master.particle": GENTLE_PARTICLE}).resolve())
+    assert stiff.master.Gq.max() == pytest.approx(8.0 * 0.625)
+    assert not np.array_equal(stiff.evaluate(q, 0.4, 1.0, stiff.initial_state()).R, eh.R)
+
+
+def test_phase_and_energy_vary_smoothly_with_alpha():
+    """Bulk energy of a fixed smooth displacement at 73 positions 1/36 apart: no jumps.
+
+    Sampling the indicator at the Gauss points instead gives fourth differences of
+    about a third of the range on this mesh (and second differences of 0.13)."""
+    cfg0 = cell(GENTLE, master__particle=GENTLE_PARTICLE).resolve()
+    mmap = body_maps(cfg0)[1]
+    mesh = _mesh(cfg0)
+    i = np.arange(mesh.n_xi)[None, :] / mesh.n_xi
+    j = np.arange(mesh.n_eta)[:, None] / (mesh.n_eta - 1)
+    u = np.zeros(2 * mesh.n_cp)
+    u[0::2] = (0.3 * np.sin(2 * np.pi * i) * j).ravel()
+    u[1::2] = (0.2 * np.cos(2 * np.pi * i) * j**2).ravel()
+    energies, areas = [], []
+    for a in np.linspace(-1.0, 1.0, 73):
+        ph = master_phase(cfg0.with_overrides({"master.particle.alpha": float(a)}).resolve(), mmap, 3)
+        K, G, m = ph.moduli(12 * 0.625, 0.625, 0)
+        f = np.zeros_like(u)
+        energies.append(assemble_bulk(u, mesh.conn, mesh.dNdX, mesh.wdet, m, K, G, 0, False, f,
+                                      np.empty((1, 1, 1)))[0])
+        areas.append(ph.quadrature_area(mesh.wdet)[0])
+    e = np.array(energies)
+    spread = e.max() - e.min()
+    assert spread > 0.1 * e.mean()  # the position matters
+    assert e[0] == pytest.approx(e[-1], rel=1e-12)  # periodic in alpha
+    assert np.abs(np.diff(e, 2)).max() < 0.04 * spread
+    assert np.abs(np.diff(e, 4)).max() < 0.03 * spread
+    np.testing.assert_allclose(areas, math.pi * ph.circles[0].r ** 2, rtol=1e-12)
+
+
+def test_particle_with_its_own_material_model():
+    cfg = Config().with_overrides({"master.particle": {"mr": 4.0, "material": "neo_hookean"}}).resolve()
+    model = Model(cfg)
+    ph = master_phase(cfg)
+    ids = model.master.model
+    assert set(np.unique(ids)) == {0, 1}
+    assert np.all(ids[ph.fraction > 0.5] == 1) and np.all(ids[ph.fraction < 0.5] == 0)
+    assert np.sum(ph.tile_area[ids == 1]) == pytest.approx(ph.area[0], rel=0.02)
+
+
+# ------------------------------------------------------------------ validation
+
+
+@pytest.mark.parametrize(
+    "over, fragments",
+    [
+        ({"master.particle": {"mr": 8, "shift": -0.09}},
+         ["master.particle.shift", "contact surface", "allowed -0.08149 < master.particle.shift < 0.08149"]),
+        ({"master.particle": {"mr": 8, "shift": 0.1}}, ["master.particle.shift", "top"]),
+        # the texture counts: at alpha = 1 the master's surface is raised by √2·rms
+        ({"master.particle": {"mr": 8, "shift": -0.04, "alpha": 1.0}, "master.texture.rms": 0.04},
+         ["master.particle.shift", "contact surface", "allowed -0.02492 <"]),
+        ({"master.particle": {"mr": 8, "vf": 0.3}, "cell.width": 2.0},
+         ["master.particle.vf", "too large", "allowed radius <"]),
+        ({"master.particle": {"mr": 8, "radius": 0.3}, "master.height": 2.0, "cell.width": 0.5},
+         ["master.particle.radius", "periodic image", "allowed radius < 0.25"]),
+        ({"master.particles": [{"mr": 8, "alpha": -0.5}, {"mr": 2, "alpha": 0.2}]},
+         ["master.particles[0] and master.particles[1] overlap", "master.particles[1].alpha",
+          "−1 ≤ alpha ≤ 1"]),
+        # periodic images: x = 0.05 and x = 0.95 are 0.1 µm apart
+        ({"master.particles": [{"mr": 8, "alpha": -0.9, "radius": 0.1}, {"mr": 2, "alpha": 0.9, "radius": 0.1}]},
+         ["overlap (periodically in x)"]),
+        ({"master.particle": {"mr": 8, "alpha": 1.2}}, ["master.particle.alpha", "less than or equal to 1"]),
+    ],
+)
+def test_bad_particle_geometry_is_rejected_before_any_computation(over, fragments):
+    with pytest.raises(ConfigError) as err:
+        Config().with_overrides(over)
+    for fragment in fragments:
+        assert fragment in str(err.value)
+
+
+def test_allowed_particle_geometries_pass():
+    # the master's asperity tip dips below the mean line: a particle just above it fits
+    Config().with_overrides({"master.particle": {"mr": 8, "shift": -0.04}, "master.texture.rms": 0.04})
+    Config().with_overrides({"master.particles": [{"mr": 8, "alpha": -1.0, "radius": 0.1},
+                                                  {"mr": 2, "alpha": 0.0, "radius": 0.1}]})
+
+
+# ------------------------------------------------------------------ physics (real solver)
+
+
+def test_stiff_particle_makes_the_signal_oscillate_with_period_T():
+    """MR = 8, unilateral texture: the MFC repeats every pass; one harmonic dominates."""
+    r = simulate(cell(GENTLE, master__particle=GENTLE_PARTICLE, loading__passes=2.0))
+    assert r.converged
+    t, mfc = r["t_over_T"][r.sliding], r["mfc"][r.sliding]
+    # the signal on the uniform grid of the steps per pass (cut-back steps left out)
+    grid = np.arange(1, 17) / 8.0
+    on = np.array([np.flatnonzero(np.isclose(t, g))[0] for g in grid])
+    f = mfc[on]
+    first, second = f[:8], f[8:]  # passes 1 and 2
+    steady = second - second.mean()
+    amp = np.abs(np.fft.rfft(steady))
+    assert np.argmax(amp) == 1  # the dominant frequency is 1/T
+    assert amp[1] > 3 * amp[2:].max()
+    p2p = second.max() - second.min()
+    assert p2p > 0.02  # the homogeneous cell gives p2p ≈ 1e-15
+    np.testing.assert_allclose(first[1:], second[1:], atol=1e-3 * p2p)  # period T after the first 1/4 pass
+
+
+def test_alpha_minus_one_and_plus_one_give_the_same_signal():
+    a, b = (simulate(cell(GENTLE, master__particle=dict(GENTLE_PARTICLE, mr=4.0, alpha=s), loading__passes=0.25))
+            for s in (-1.0, 1.0))
+    assert a.converged and b.converged
+    assert np.array_equal(a["t_over_T"], b["t_over_T"])
+    np.testing.assert_allclose(a["mfc"], b["mfc"], rtol=0, atol=1e-6)
+    np.testing.assert_allclose(a["normal_disp"], b["normal_disp"], rtol=0, atol=1e-8 * 6.0)
+
+
+def test_frictionless_cell_with_particle_has_zero_period_mean():
+    """μ = 0: conservative, so ∫ F_x dU over one period vanishes (SPEC §6)."""
+    r = simulate(cell(GENTLE, master__particle=GENTLE_PARTICLE, interface__mu=0.0, loading__passes=1.0))
+    assert r.converged
+    start = np.flatnonzero(r.sliding)[0] - 1  # the end of the pressure ramp: U = 0
+    t, mfc = r["t_over_T"][start:], r["mfc"][start:]
+    assert t[0] == 0.0 and t[-1] == pytest.approx(1.0)
+    mean = np.sum(0.5 * (mfc[1:] + mfc[:-1]) * np.diff(t))
+    p2p = mfc.max() - mfc.min()
+    assert p2p > 0.01  # the particle makes the frictionless MFC oscillate
+    assert abs(mean) < 0.02 * p2p
