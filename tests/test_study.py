@@ -285,3 +285,42 @@ def test_example_parses_and_resolves(path):
     else:
         cfg = load_config(path).resolve()
         assert cfg.resolve() == cfg
+
+
+def test_superpose_table_predicts_from_its_three_cases(tmp_path, client, capsys):
+    """A [superpose] study writes superpose.nc from its labelled cases (synthetic
+    signals here: the runner writes known sinusoids instead of simulating)."""
+    study = study_from_dict({"set": {"loading.steps_per_pass": 40}, "cases": [
+        {"label": "uni"},
+        {"label": "bi", "master.texture.rms": 0.04},
+        {"label": "par", "master.particle.mr": 8.0},
+    ], "superpose": {"mean": "uni", "asperity": "bi", "particle": "par"}}, name="sp")
+
+    def runner(config, case_dir):
+        import numpy as np
+
+        from tribocell.result import STEP_FIELDS, Result
+        from tribocell.store import summary_dict, write_result
+
+        n = config.loading.steps_per_pass
+        t = np.arange(int(config.loading.passes * n) + 1) / n
+        amp = 0.0 if config.master.particle is None and config.master.texture.rms == 0 else (
+            0.02 if config.master.particle is None else 0.01)
+        steps = {k: np.zeros(t.size) for k in STEP_FIELDS}
+        steps.update(t_over_T=t, mfc=0.12 + amp * np.sin(2 * np.pi * t), fy=np.ones(t.size))
+        result = Result(config=config, steps=steps, sliding=t > 0)
+        write_result(result, case_dir)
+        return summary_dict(result)
+
+    report = run_study(study, tmp_path, client=client, progress=False, runner=runner)
+    assert report.complete and report.superpose_nc == tmp_path / "superpose.nc", report.superpose_error
+    sp = xr.open_dataset(report.superpose_nc, engine="h5netcdf").load()
+    alpha = sp["alpha"].values
+    np.testing.assert_allclose(sp["p2p_pred"].values,
+                               2 * np.sqrt(0.02**2 + 0.01**2 + 2 * 0.02 * 0.01 * np.cos(np.pi * alpha)),
+                               rtol=5e-3)
+    assert sp.attrs["f_bar"] == pytest.approx(0.12)
+    assert main(["superpose", str(tmp_path), "--alphas", "5", "--out", str(tmp_path / "again")]) == 0
+    assert "smallest at α = -1" in capsys.readouterr().out
+    assert main(["plot", str(tmp_path), "--kind", "scan", "--cases", "1", "--alpha", "0",
+                 "--out", str(tmp_path / "overlay.png")]) == 0

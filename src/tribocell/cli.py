@@ -84,7 +84,7 @@ def _plot_study(args: argparse.Namespace) -> int:
     from .plot import plot_scan, plot_study_signals, save_figure
 
     src = Path(args.result)
-    if args.kind == "scan" and not _is_study_dir(src) and not src.suffix == ".nc":
+    if args.kind == "scan" and src.exists() and not _is_study_dir(src) and src.suffix != ".nc":
         raise _InputError(f"plot kind 'scan' is not yet available for a single run ({str(src)!r}):"
                           " give a sweep directory holding study.nc")
     ds = _read_study_nc(src)
@@ -149,6 +149,8 @@ def _sweep(args: argparse.Namespace) -> int:
     print(f"study.nc          {report.study_nc}")
     if report.superpose_nc:
         print(f"superpose.nc      {report.superpose_nc}")
+    elif report.superpose_error:
+        print(f"superpose         not computed: {report.superpose_error}")
     return 0 if report.complete and not unconverged else 2
 
 

@@ -93,6 +93,14 @@ def _value_text(value) -> str:
     return str(value)
 
 
+def _setting(ds, key: str, value) -> str:
+    """``name = value unit`` for legends, e.g. ``p̄ = 0.5 MPa``."""
+    attrs = ds[key].attrs if key in ds.variables else {}
+    units = attrs.get("units", "")
+    unit = "" if units in ("1", "") else " " + units.replace("um", "µm")
+    return f"{attrs.get('long_name', key)} = {_value_text(value)}{unit}"
+
+
 def _swept_keys(ds) -> list[str]:
     import json
 
@@ -148,7 +156,7 @@ def plot_scan(ds, x: str | None = None, curve: str | None = None, superpose=None
     for i, (gkey, xs, p2p, afc, conv, reg) in enumerate(curves):
         color = f"C{i % 10}"
         names = ([curve] if curve else []) + others
-        label = ", ".join(f"{ds[k].attrs.get('long_name', k)} = {_value_text(v)}" for k, v in zip(names, gkey))
+        label = ", ".join(_setting(ds, k, v) for k, v in zip(names, gkey))
         numeric = np.issubdtype(np.asarray(xs).dtype, np.number)
         xv = xs if numeric else np.arange(len(xs))
         for ax, y in ((ax_p, p2p), (ax_a, afc)):
@@ -173,8 +181,8 @@ def plot_scan(ds, x: str | None = None, curve: str | None = None, superpose=None
         ax_p.plot([], [], "s", color="0.4", label="inertia-regularized")
     for ax in (ax_p, ax_a):
         ax.grid(True, color="0.9")
-        if ax.get_legend_handles_labels()[0]:
-            ax.legend(loc="best", fontsize="small")
+    if ax_p.get_legend_handles_labels()[0]:
+        ax_p.legend(loc="best", fontsize="small")
     title = ds.attrs.get("study", "")
     if title:
         ax_p.set_title(title)
@@ -199,7 +207,7 @@ def plot_study_signals(ds, cases=None, superpose=None, alpha=None) -> Figure:
         row = flat.isel(case=c)
         sliding = row["sliding"].values.astype(bool)
         t, f = row["t_over_T"].values[sliding], row["mfc"].values[sliding]
-        parts = [f"{row[k].attrs.get('long_name', k)} = {_value_text(row[k].item())}" for k in keys]
+        parts = [_setting(flat, k, row[k].item()) for k in keys]
         if "label" in row.coords and str(row["label"].item()):
             parts = [str(row["label"].item())]
         ax.plot(t, f, lw=1.2, color=f"C{j % 10}", label=", ".join(parts) or f"case {c}")
@@ -230,8 +238,7 @@ def plot_superpose(sp, computed=None) -> Figure:
     if computed is not None:
         _, curve, curves = scan_table(computed, "master.particle.alpha")
         for i, (gkey, xs, p2p, *_) in enumerate(curves):
-            label = "computed" + (f", {computed[curve].attrs.get('long_name', curve)} = "
-                                  f"{_value_text(gkey[0])}" if curve else "")
+            label = "computed" + (f", {_setting(computed, curve, gkey[0])}" if curve else "")
             ax.plot(xs, p2p, "o", color=f"C{i % 10}", ms=4, label=label)
     ax.set_xlabel("particle position α (–)")
     ax.set_ylabel("P2P-MFC (–)")

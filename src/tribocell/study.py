@@ -386,6 +386,7 @@ class StudyReport:
     wall_seconds: float = 0.0
     study_nc: Path | None = None
     superpose_nc: Path | None = None
+    superpose_error: str = ""  # why the [superpose] prediction could not be made
 
     @property
     def complete(self) -> bool:
@@ -494,10 +495,15 @@ def run_study(study: Study, out_dir: str | Path, *, workers: int | None = None,
     report.study_nc = out / STUDY_NC
     _write_nc(ds, report.study_nc)
     if study.superpose:
-        sp = superpose_from_study(study, out)
+        try:
+            sp = superpose_from_study(study, out)
+        except (ValueError, KeyError) as exc:  # e.g. a steady window shorter than a period
+            sp, report.superpose_error = None, str(exc)
         if sp is not None:
             report.superpose_nc = out / SUPERPOSE_NC
             _write_nc(sp, report.superpose_nc)
+        elif not report.superpose_error:
+            report.superpose_error = "not all three [superpose] cases are finished"
     report.wall_seconds = time.perf_counter() - t0
     return report
 
