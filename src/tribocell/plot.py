@@ -145,7 +145,8 @@ def scan_table(ds, x: str | None = None, curve: str | None = None) -> tuple[str,
 def plot_scan(ds, x: str | None = None, curve: str | None = None, superpose=None) -> Figure:
     """P2P-MFC (top) and AFC (bottom) against the first swept key, one curve per value
     of the second. Unconverged runs: open markers; runs with inertia-regularized steps:
-    squares; failed cases are left out.
+    squares; failed cases are left out. An α scan that starts at α = −1 and stops short
+    of +1 is closed periodically (α = +1 is the same cell).
     ``superpose``: a superposition Dataset (``p2p_pred``/``afc_pred`` over ``alpha``)
     drawn dashed when the x key is the particle position α.
     """
@@ -158,9 +159,13 @@ def plot_scan(ds, x: str | None = None, curve: str | None = None, superpose=None
         names = ([curve] if curve else []) + others
         label = ", ".join(_setting(ds, k, v) for k, v in zip(names, gkey))
         numeric = np.issubdtype(np.asarray(xs).dtype, np.number)
+        if numeric and x == "master.particle.alpha" and np.isclose(xs[0], -1) and not np.isclose(xs[-1], 1):
+            # α = +1 is the cell of α = −1 (SPEC §6): close the period
+            xs, p2p, afc, conv, reg = (np.append(v, v[0]) for v in (xs, p2p, afc, conv, reg))
+            xs[-1] = 1.0
         xv = xs if numeric else np.arange(len(xs))
         for ax, y in ((ax_p, p2p), (ax_a, afc)):
-            ax.plot(xv, y, "-", color=color, lw=1.2, label=label or None)
+            ax.plot(xv, y, "-", color=color, lw=1.2, label=label or ("computed" if superpose is not None else None))
             ax.plot(xv[conv & ~reg], y[conv & ~reg], "o", color=color, ms=4)
             if (conv & reg).any():
                 ax.plot(xv[conv & reg], y[conv & reg], "s", color=color, ms=5)
