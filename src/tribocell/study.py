@@ -487,6 +487,10 @@ def run_study(study: Study, out_dir: str | Path, *, workers: int | None = None,
             if own is not None:
                 _close(own)
         report.not_run = sorted(k for k in pending if not is_finished(out / k))
+        if report.interrupted:  # the workers' own records then only say their connection went
+            for k in report.not_run:
+                if (out / k / FAILED_FILE).is_file():
+                    record_failure(out / k, "interrupted by the user (Ctrl-C) before it finished")
         # a case that finished although its future was cancelled still counts
         report.done += [k for k in pending if is_finished(out / k)]
     shutil.rmtree(out / PARTIAL_DIR, ignore_errors=True)
