@@ -212,6 +212,24 @@ class Model:
     def initial_state(self) -> ContactState:
         return self.contact.initial_state()
 
+    def mass_data(self, density: float) -> np.ndarray:
+        """Consistent mass matrix ∫ρ N_a N_b dA (theory eq. 7.5) in the reduced CSR pattern.
+
+        ``density`` in MPa·µs²/µm² (units.density_to_internal). Rows and columns of
+        prescribed dofs drop out: the plate's horizontal motion U(t) = v̄t has no
+        acceleration; the rigid plate's vertical dof V collects the mass of its row.
+        """
+        data = np.zeros(self.nnz)
+        for body, slots in zip((self.slave, self.master), self._bulk_slots):
+            N, w = body.mesh.N, body.mesh.wdet
+            m = density * np.einsum("eq,eqa,eqb->eab", w, N, N)
+            n_el, n_loc = body.mesh.conn.shape
+            me = np.zeros((n_el, 2 * n_loc, 2 * n_loc))
+            me[:, 0::2, 0::2] = m
+            me[:, 1::2, 1::2] = m
+            scatter(me, slots, data)
+        return data
+
     # ------------------------------------------------------------ evaluation
     def evaluate(self, q, U, pressure, cstate: ContactState, want_matrix=True) -> Evaluation:
         u = self.expand(q, U)

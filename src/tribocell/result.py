@@ -22,6 +22,7 @@ STEP_FIELDS = (
     "contact_fraction",  # fraction of the period in contact
     "pressure",  # MPa, applied macroscopic pressure at the step
     "dissipation",  # N/m·µm, frictional work dissipated at the interface in the step
+    "regularized",  # 1 where the step was solved with inertia regularization, else 0
 )
 
 

@@ -55,6 +55,7 @@ def simulate(config: Config | None = None, progress: bool = False, threads: int 
     h = stepper.history
     steps = {k: np.asarray(h[k], float) for k in STEP_FIELDS}
     steps["newton_iterations"] = steps["newton_iterations"].astype(int)
+    steps["regularized"] = steps["regularized"].astype(int)
     timings = dict(stepper.model.timings)
     timings.update(stepper.newton.timings)
     snapshots = {"u": np.asarray(stepper.fields)} if stepper.fields else {}

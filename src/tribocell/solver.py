@@ -47,6 +47,53 @@ def _check(ev: Evaluation):
 
 
 @dataclass
+class Inertia:
+    """Newmark step for the scaled-density regularization (docs/theory.md §7.5).
+
+    With the step's time increment ``dt`` and the last converged (q_n, v_n, a_n),
+    the acceleration is a function of the unknown q (eq. 7.6):
+
+        a(q) = (q − q_n − dt v_n) / (β dt²) − (1/(2β) − 1) a_n,
+
+    which adds M a(q) to the residual and M/(β dt²) to the tangent. γ = 0.7,
+    β = (γ + ½)²/4 = 0.36: unconditionally stable, with spectral radius
+    ρ∞ = (3/2 − γ)/(γ + ½) = 2/3 for ω dt ≫ 1, so the ringing a snap excites dies out
+    within a few steps instead of
+    polluting the friction signal; motions slow against dt are left nearly undamped
+    (damping ratio ≈ (γ − ½) ω dt / 2).
+    """
+
+    mass: np.ndarray  # M in the model's reduced CSR pattern (data array)
+    indices: np.ndarray
+    indptr: np.ndarray
+    dt: float  # µs
+    q_n: np.ndarray
+    v_n: np.ndarray
+    a_n: np.ndarray
+    gamma: float = 0.7
+
+    @property
+    def beta(self) -> float:
+        return 0.25 * (self.gamma + 0.5) ** 2
+
+    def accel(self, q):
+        b, dt = self.beta, self.dt
+        return (q - self.q_n - dt * self.v_n) / (b * dt * dt) - (0.5 / b - 1.0) * self.a_n
+
+    def velocity(self, a):
+        return self.v_n + self.dt * ((1.0 - self.gamma) * self.a_n + self.gamma * a)
+
+    def add(self, ev, q):
+        import scipy.sparse as sp
+
+        n = len(q)
+        M = sp.csr_matrix((self.mass, self.indices, self.indptr), shape=(n, n))
+        ev.R += M @ self.accel(q)
+        if ev.K is not None:
+            ev.K.data += self.mass / (self.beta * self.dt * self.dt)
+
+
+@dataclass
 class Newton:
     """Newton's method with a backtracking safeguard on a :class:`Model`."""
 
@@ -57,6 +104,7 @@ class Newton:
     linear: LinearSolver = field(default_factory=LinearSolver)
     max_backtrack: int = 6
     timings: dict = field(default_factory=lambda: {"solve": 0.0})
+    inertia: Inertia | None = None  # set by the stepper for a dynamic step
 
     def _eval(self, q, U, p, cs, want_matrix=True):
         try:
@@ -64,6 +112,8 @@ class Newton:
                 ev = self.model.evaluate(q, U, p, cs, want_matrix)
         except FloatingPointError as err:  # projection failures
             raise _Invalid(str(err)) from None
+        if self.inertia is not None:
+            self.inertia.add(ev, q)
         _check(ev)
         return ev
 
@@ -212,12 +262,18 @@ class Stepper:
         self._prev = None  # (q, load parameter increment) of the previous step
         self.history: dict[str, list] = {k: [] for k in (
             "time", "t_over_T", "slide", "normal_disp", "fx", "fy", "mfc", "newton_iterations",
-            "contact_fraction", "pressure", "dissipation", "sliding")}
+            "contact_fraction", "pressure", "dissipation", "regularized", "sliding")}
         self.residuals: list = []  # Newton residual histories of the last step
         self.on_step = on_step
         self.direction = cfg.loading.direction
         self.velocity = cfg.loading.velocity
         self.fields: list = []
+        # inertia regularization (theory §7.5): off, or on with the scaled density
+        self.dynamic = False
+        self._mass = None
+        self.v = np.zeros(model.n)  # dq/dt, µm/µs
+        self.a = np.zeros(model.n)
+        self._inertia = None
 
     @property
     def model(self) -> Model:
@@ -230,6 +286,18 @@ class Stepper:
         self.newton = Newton(model, self.newton.tol, self.newton.max_iter, self.newton.force_scale,
                              timings=self.newton.timings)
         self._prev = None
+        self.v, self.a = np.zeros(model.n), np.zeros(model.n)
+        if self.dynamic:
+            self._mass = model.mass_data(self._density)
+
+    def set_dynamic(self, density: float | None):
+        """Switch the inertia regularization on (density in kg/m³) or off (None)."""
+        from .units import density_to_internal
+
+        self.dynamic = density is not None
+        if self.dynamic:
+            self._density = density_to_internal(density)
+            self._mass = self.model.mass_data(self._density)
 
     def where(self) -> str:
         return f"U = {self.U:.5g} µm, V = {self.model.normal_disp(self.q):.5g} µm, p = {self.p:.4g} MPa"
@@ -244,6 +312,13 @@ class Stepper:
     def _commit(self, out: StepOutcome, cs, U, p, sliding):
         ev = out.ev
         cs.zeta_n[:] = cs.zeta
+        dt = abs(U - self.U) / self.velocity
+        if self._inertia is not None:
+            self.a = self._inertia.accel(out.q)
+            self.v = self._inertia.velocity(self.a)
+        elif sliding and dt > 0:  # quasi-static: the path's rate, the state a fallback starts from
+            self.v = (out.q - self.q) / dt
+            self.a = np.zeros_like(self.a)
         self.cs = cs
         self.q = out.q
         self.U, self.p = U, p
@@ -262,6 +337,7 @@ class Stepper:
         h["pressure"].append(p)
         h["dissipation"].append(ev.contact.dissipation)
         h["sliding"].append(sliding)
+        h["regularized"].append(self._inertia is not None)
         if self.cfg.solver.store_fields:
             self.fields.append(self.model.expand(out.q, U))
         if self.on_step is not None:
@@ -292,13 +368,23 @@ class Stepper:
             if sliding:
                 preds.append(self._rigid_shift(dU=dU))  # right once it slips
         out = None
-        for q_pred in preds:
-            out, cs = self._attempt(q_pred, U, p, v_fixed is not None)
-            if out.converged:
-                q_old = self.q
-                self._commit(out, cs, U, p, sliding)
-                self._prev = (q_old, key if v_fixed is None else 0.0, sliding)
-                return out
+        self._inertia = None
+        if self.dynamic and sliding and dU != 0:
+            m = self.model
+            self._inertia = Inertia(self._mass, m.indices, m.indptr, abs(dU) / self.velocity,
+                                    self.q, self.v, self.a)
+        self.newton.inertia = self._inertia
+        try:
+            for q_pred in preds:
+                out, cs = self._attempt(q_pred, U, p, v_fixed is not None)
+                if out.converged:
+                    q_old = self.q
+                    self._commit(out, cs, U, p, sliding)
+                    self._prev = (q_old, key if v_fixed is None else 0.0, sliding)
+                    return out
+        finally:
+            self.newton.inertia = None
+            self._inertia = None
         return out
 
     # ------------------------------------------------------------ phases

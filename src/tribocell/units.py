@@ -31,6 +31,7 @@ UNITS = {
     "fy": "N m-1",
     "mfc": "1",
     "newton_iterations": "1",
+    "regularized": "1",
     "contact_fraction": "1",
     "pressure": "MPa",
     "dissipation": "uJ m-1",

@@ -1,0 +1,89 @@
+"""Inertia regularization: the Newmark step (theory §7.5) and the mass matrix."""
+
+import numpy as np
+import scipy.sparse as sp
+
+from tribocell.config import Config
+from tribocell.model import Model
+from tribocell.solver import Inertia
+
+
+def _oscillator(omega_dt, n_steps, q0=1.0):
+    """m q'' + k q = 0 with the stepper's Newmark formulas; returns q at every step."""
+    m, k = 1.0, 1.0
+    dt = omega_dt / np.sqrt(k / m)
+    one = np.array([0]), np.array([0, 1])
+    q, v, a = np.array([q0]), np.zeros(1), np.array([-k * q0 / m])
+    out = [q[0]]
+    for _ in range(n_steps):
+        inert = Inertia(np.array([m]), *one, dt, q, v, a)
+        # linear problem: R(q) = k q + m a(q) = 0 → one Newton step from q_n is exact
+        r0 = k * q + m * inert.accel(q)
+        q_new = q - r0 / (k + m / (inert.beta * dt * dt))
+        a = inert.accel(q_new)
+        v = inert.velocity(a)
+        q = q_new
+        out.append(q[0])
+    return np.array(out)
+
+
+def test_newmark_follows_slow_motion():
+    # 400 steps per period: after one period the oscillator is back near its start
+    n = 400
+    q = _oscillator(2 * np.pi / n, n)
+    assert abs(q[-1] - 1.0) < 0.02
+    assert abs(q[n // 2] + 1.0) < 0.02
+
+
+def test_newmark_damps_ringing_far_below_dt():
+    # ω dt = 1e3: the mode is far faster than the step; it must die out, not ring
+    # (the trapezoidal rule, γ = ½, would keep ringing at amplitude ≈ 1 here)
+    q = _oscillator(1e3, 40)
+    # double eigenvalue of modulus (3/2 − γ)/(γ + ½) = 2/3 at γ = 0.7: |q_n| ~ n (2/3)ⁿ
+    assert np.max(np.abs(q[30:])) < 30 * (2 / 3) ** 30
+    assert np.max(np.abs(q[30:])) < 1e-3
+
+
+def test_inertia_tangent_is_derivative_of_inertial_force():
+    rng = np.random.default_rng(0)
+    n = 5
+    A = sp.random(n, n, density=0.6, random_state=1) + sp.eye(n)
+    M = sp.csr_matrix(A + A.T)
+    M.sort_indices()
+    inert = Inertia(M.data.copy(), M.indices, M.indptr, 0.3, rng.normal(size=n), rng.normal(size=n),
+                    rng.normal(size=n))
+
+    class Ev:
+        def __init__(self):
+            self.R = np.zeros(n)
+            self.K = sp.csr_matrix((np.zeros_like(M.data), M.indices, M.indptr), shape=(n, n))
+
+    q = rng.normal(size=n)
+    ev = Ev()
+    inert.add(ev, q)
+    h = 1e-6
+    for j in range(n):
+        e = np.zeros(n)
+        e[j] = h
+        ep, em = Ev(), Ev()
+        inert.add(ep, q + e)
+        inert.add(em, q - e)
+        fd = (ep.R - em.R) / (2 * h)
+        assert np.allclose(fd, ev.K.toarray()[:, j], rtol=1e-7, atol=1e-9)
+
+
+def test_mass_matrix_sums_to_body_masses():
+    # a rigid vertical translation of everything free: uᵀ M u = ρ (area of the free part)
+    cfg = Config().with_overrides({"slave.elements": [2, 3], "master.elements": [6, 6],
+                                   "slave.texture.rms": 0.0}).resolve()
+    model = Model(cfg, top="rigid")
+    rho = 2.5
+    M = sp.csr_matrix((model.mass_data(rho), model.indices, model.indptr), shape=(model.n, model.n))
+    # unit x-translation of the master's free dofs plus V is not a rigid mode (top x prescribed),
+    # but the y-translation of the master is: all its y dofs map to free dofs or V
+    u = np.zeros(model.n_full)
+    d0 = model.master.dof0
+    u[d0 + 1 : d0 + model.master.n_dofs : 2] = 1.0
+    q = model.reduce(u)
+    area = cfg.cell.width * cfg.master.height
+    assert np.isclose(q @ (M @ q), rho * area, rtol=1e-10)
