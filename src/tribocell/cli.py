@@ -1,4 +1,4 @@
-"""Command line: ``tribocell run | sweep | superpose | plot`` (SPEC §7).
+"""Command line: ``tribocell run | sweep | superpose | plot | export`` (SPEC §7).
 
 Exit codes: 0 done (run converged), 1 bad input (message on stderr, no traceback),
 2 the run stopped early (its files are still written).
@@ -44,6 +44,8 @@ def _run(args: argparse.Namespace) -> int:
 def _plot(args: argparse.Namespace) -> int:
     if args.kind == "scan" or (args.kind == "signal" and _is_study_dir(Path(args.result))):
         return _plot_study(args)
+    if args.kind in ("snapshot", "animation"):
+        return _plot_fields(args)
     if args.kind != "signal":
         raise _InputError(f"plot kind {args.kind!r} is not yet available (available: signal)")
     from .plot import save_signal_plot
@@ -59,6 +61,54 @@ def _plot(args: argparse.Namespace) -> int:
     print(f"AFC {ds.attrs.get('afc', float('nan')):.6g}, P2P-MFC {ds.attrs.get('p2p', float('nan')):.6g}, "
           f"status {ds.attrs.get('status', '?')}")
     print(f"wrote {out}")
+    return 0
+
+
+def _read_fields(src: Path):
+    """A run's result with its stored displacement fields, or an _InputError."""
+    from .store import read_result
+
+    try:
+        ds = read_result(src)
+    except (FileNotFoundError, OSError, ValueError) as exc:
+        raise _InputError(f"cannot read result {str(src)!r}: {exc}") from None
+    if "snapshot_u" not in ds:
+        raise _InputError(f"{str(src)!r} holds no displacement fields: rerun with --set solver.store_fields=true")
+    return ds
+
+
+def _plot_fields(args: argparse.Namespace) -> int:
+    """``plot RUN_DIR --kind snapshot [--at t/T ...]`` or ``--kind animation``."""
+    from .snapshot import save_animation, save_snapshots
+
+    src = Path(args.result)
+    ds = _read_fields(src)
+    base = src if src.is_dir() else src.parent
+    try:
+        if args.kind == "snapshot":
+            out = Path(args.out) if args.out else base / "snapshot.png"
+            out, steps = save_snapshots(ds, out, at=args.at)
+        else:
+            out = Path(args.out) if args.out else base / "animation.gif"
+            out, steps = save_animation(ds, out, max_frames=args.frames)
+    except ValueError as exc:
+        raise _InputError(str(exc)) from None
+    t = ds["t_over_T"].values
+    print(f"{args.kind}: {len(steps)} step(s) at t/T = " + ", ".join(f"{t[s]:.3f}" for s in steps[:8])
+          + (" ..." if len(steps) > 8 else ""))
+    print(f"wrote {out}")
+    return 0
+
+
+def _export(args: argparse.Namespace) -> int:
+    """``export RUN_DIR --vtk [--out DIR]``: .vtu per stored step and a .pvd collection."""
+    from .export import export_vtk
+
+    src = Path(args.result)
+    ds = _read_fields(src)
+    out = Path(args.out) if args.out else (src if src.is_dir() else src.parent) / "vtk"
+    pvd, paths = export_vtk(ds, out)
+    print(f"VTK: {len(paths)} step(s), {pvd}")
     return 0
 
 
@@ -228,7 +278,21 @@ def build_parser() -> argparse.ArgumentParser:
     plot.add_argument("--superpose", metavar="DIR_OR_NC",
                       help="scan: overlay this superposition prediction (default: the study's own, if any)")
     plot.add_argument("--alpha", type=float, help="signal overlays: also draw the prediction at this α")
+    plot.add_argument("--at", type=float, nargs="+", metavar="t/T",
+                      help="snapshot: the instants to draw (nearest stored steps; default: max and min MFC "
+                           "of the steady part)")
+    plot.add_argument("--frames", type=int, default=48, metavar="N",
+                      help="animation: at most N frames from the stored sliding steps (default 48)")
     plot.set_defaults(func=_plot)
+
+    export = sub.add_parser(
+        "export", help="export stored fields (VTK)",
+        description="Write the displacement and stress fields stored in a run (solver.store_fields = true) "
+                    "as one .vtu per step and a .pvd collection for ParaView.")
+    export.add_argument("result", metavar="RESULT_DIR_OR_NC", help="run directory or result.nc")
+    export.add_argument("--vtk", action="store_true", default=True, help="VTK .vtu/.pvd (the one format; default)")
+    export.add_argument("--out", metavar="DIR", help="output directory (default: <run dir>/vtk)")
+    export.set_defaults(func=_export)
 
     sweep = sub.add_parser(
         "sweep", help="run a parameter study",

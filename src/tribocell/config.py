@@ -188,7 +188,8 @@ class Solver(_Model):
     max_augmentations: Count = 30
     min_step: Annotated[float, Field(gt=0, lt=1)] = 1e-4  # fraction of the base step
     contact_points: Annotated[int, Field(ge=1, le=12)] = 4  # Gauss points per element
-    store_fields: bool = False
+    store_fields: bool = False  # keep the displacement field of the steps (snapshots, VTK)
+    snapshot_every: Count = 1  # with store_fields: every k-th step goes to result.nc (and the last)
 
 
 class Config(_Model):

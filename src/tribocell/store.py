@@ -44,8 +44,12 @@ def result_to_dataset(result: Result) -> xr.Dataset:
     steady = steady_mask(result.steps["t_over_T"], sliding, result.config.loading.passes)
     data_vars["sliding"] = ("step", sliding, {"long_name": "sliding step (not pressure ramp)"})
     data_vars["steady"] = ("step", steady, {"long_name": "step in the AFC/P2P window"})
+    coords = {"step": np.arange(n)}
     for name, array in result.snapshots.items():
         array = np.asarray(array)
+        if name == "u" and array.ndim == 2 and array.shape[0] == n:
+            _add_displacement_snapshots(data_vars, coords, array, result.config)
+            continue
         dims = tuple(f"snapshot_{name}_{i}" for i in range(array.ndim))
         data_vars[f"snapshot_{name}"] = (dims, array)
     summary = summarize(result)
@@ -59,7 +63,37 @@ def result_to_dataset(result: Result) -> xr.Dataset:
         "wall_seconds": float(result.wall_seconds),
     }
     attrs.update({f"timing_{k}_seconds": float(v) for k, v in result.timings.items()})
-    return xr.Dataset(data_vars, coords={"step": np.arange(n)}, attrs=attrs)
+    return xr.Dataset(data_vars, coords=coords, attrs=attrs)
+
+
+def snapshot_steps(n_steps: int, every: int) -> np.ndarray:
+    """Indices of the steps whose displacement field is written: every k-th and the last."""
+    if n_steps == 0:
+        return np.zeros(0, np.int64)
+    return np.unique(np.append(np.arange(0, n_steps, every), n_steps - 1)).astype(np.int64)
+
+
+def _add_displacement_snapshots(data_vars: dict, coords: dict, u: np.ndarray, config) -> None:
+    """``snapshot_u`` (snapshot, dof) float32 and its ``snapshot_step`` coordinate.
+
+    float32 keeps 7 significant digits of the displacement: plenty for pictures and
+    VTK files, half the size. The dof layout is that of :class:`tribocell.model.Model`.
+    """
+    keep = snapshot_steps(u.shape[0], config.solver.snapshot_every)
+    coords["snapshot_step"] = ("snapshot", keep, {"long_name": "step index of each stored field"})
+    data_vars["snapshot_u"] = (("snapshot", "dof"), u[keep].astype(np.float32), {
+        "units": "um",
+        "long_name": "displacement of the control points (full vector)",
+        "layout": "slave dofs first, then the master's; control point i + n_xi*j (i along x, "
+                  "j along eta), dofs 2*index (x) and 2*index+1 (y) within each body",
+    })
+
+
+def snapshot_fields(ds: xr.Dataset) -> tuple[np.ndarray, np.ndarray]:
+    """(step indices, displacement vectors as float64) of the fields stored in a result."""
+    if "snapshot_u" not in ds:
+        raise ValueError("the result holds no displacement fields: run with solver.store_fields = true")
+    return ds["snapshot_step"].values.astype(np.int64), ds["snapshot_u"].values.astype(np.float64)
 
 
 def summary_dict(result: Result) -> dict:
