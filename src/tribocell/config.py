@@ -175,6 +175,10 @@ class Interface(_Model):
 class Dynamics(_Model):
     density: Positive | None = None  # kg/m³; None = quasi-static
     fallback: bool = True  # may the solver fall back to inertia where quasi-static fails
+    #: kg/m³, the scaled density of a fallback when ``density`` is not given
+    fallback_density: Positive = 1e-5
+    #: sliding distance (passes) a fallback stays dynamic before quasi-static is tried again
+    fallback_hold: Annotated[float, Field(gt=0, le=10)] = 0.25
 
 
 class Solver(_Model):

@@ -44,6 +44,7 @@ def simulate(config: Config | None = None, progress: bool = False, threads: int 
                            bar_format="{l_bar}{bar}| {n:.2f}/{total:.0f} passes [{elapsed}<{remaining}]")
             tick = (lambda d: bar.update(d)) if bar is not None else None
             distance = cfg.loading.direction * cfg.loading.passes * cfg.cell.width
+            stepper.set_dynamic(cfg.dynamics.density)  # None: quasi-static (fallback aside)
             stepper.slide(distance, cfg.loading.steps_per_pass, progress=tick)
         except SolverFailure as err:
             status = err.reason

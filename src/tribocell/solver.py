@@ -103,6 +103,8 @@ class Newton:
     force_scale: float  # N/m, p̄·W: residuals are measured relative to it
     linear: LinearSolver = field(default_factory=LinearSolver)
     max_backtrack: int = 6
+    stall_after: int = 15  # iterations after which a residual above stall_residual gives up
+    stall_residual: float = 1e-3
     timings: dict = field(default_factory=lambda: {"solve": 0.0})
     inertia: Inertia | None = None  # set by the stepper for a dynamic step
 
@@ -185,6 +187,13 @@ class Newton:
             if res[-1] <= self.tol:
                 cs.frozen = None
                 return NewtonOutcome(q, ev, it, res, True)
+            if it >= self.stall_after and res[-1] > self.stall_residual:
+                # from a good predictor Newton is quadratic within a few iterations; still
+                # far off here means the contact states cycle: a smaller step is cheaper
+                cs.frozen = None
+                return NewtonOutcome(q, ev, it, res, False,
+                                     f"Newton stagnates (active-set cycling): relative residual "
+                                     f"{res[-1]:.2e} after {it} iterations")
         cs.frozen = None
         return NewtonOutcome(q, ev, self.max_iter, res, False,
                              f"Newton did not converge in {self.max_iter} iterations "
@@ -223,6 +232,9 @@ def solve_step(newton: Newton, q0, U, p, cs, aug_tol, max_aug, p_ref, v_fixed=Fa
         d_t = np.max(np.abs(c.t - cs.t_bar)) / (p_ref * W)
         d = max(d_lam, d_t)
         converged = d <= aug_tol
+        if not converged and k + 1 >= 10 and d > 100 * aug_tol:
+            return StepOutcome(q, nr.ev, total, False,
+                               f"augmentations cycle (multiplier change {d:.2e} after {k + 1})", hist)
         if not converged and d > 0.5 * d_prev:
             # the update stalls (a node switching state each augmentation): relax it
             omega = max(0.5 * omega, 1.0 / 16)
@@ -274,6 +286,8 @@ class Stepper:
         self.v = np.zeros(model.n)  # dq/dt, µm/µs
         self.a = np.zeros(model.n)
         self._inertia = None
+        self.fallbacks = 0  # how often the quasi-static slide fell back to inertia
+        self.crawl_steps = 40  # converged steps that must advance at least one base step
 
     @property
     def model(self) -> Model:
@@ -441,17 +455,27 @@ class Stepper:
                     raise SolverFailure(f"step cut below the minimum at {self.where()}: {out.reason}")
 
     def slide(self, distance: float, steps_per_pass: int, progress=None):
-        """Slide the top by ``distance`` (signed) at constant pressure, with step control."""
+        """Slide the top by ``distance`` (signed) at constant pressure, with step control.
+
+        Where even the minimum step fails quasi-statically and ``dynamics.fallback`` is
+        on, the slide goes on with inertia regularization from the last converged state
+        (``dynamics.fallback_density``) for ``dynamics.fallback_hold`` passes, then tries
+        quasi-static again (theory §7.5). A given ``dynamics.density`` is used throughout.
+        """
+        dyn = self.cfg.dynamics
         base = self.W / steps_per_pass
         dU = base
         U_end = self.U + distance
         sgn = np.sign(distance)
         min_step = self.cfg.solver.min_step * base
         streak = 0
+        release_at = None  # U beyond which a fallback returns to quasi-static
+        recent: list = []  # U of the last converged steps, to detect a crawl
         while sgn * (U_end - self.U) > 1e-12 * self.W:
             dU = min(dU, abs(U_end - self.U))
             U_prev = self.U
             out = self.advance(self.U + sgn * dU, self.p, True)
+            crawl = False
             if out.converged:
                 if progress is not None:
                     progress(abs(self.U - U_prev) / self.W)
@@ -459,9 +483,34 @@ class Stepper:
                 if streak >= 2 and dU < base:
                     dU = min(2 * dU, base)
                     streak = 0
+                if release_at is not None and sgn * (self.U - release_at) >= 0:
+                    self.set_dynamic(None)
+                    release_at = None
+                    recent.clear()
+                recent.append(self.U)
+                if len(recent) > self.crawl_steps:
+                    recent.pop(0)
+                    # converging, but so slowly that the run would never end: treated as
+                    # a failure of the current mode (a near-jump the steps cannot follow)
+                    crawl = abs(recent[-1] - recent[0]) < base
+                if not crawl:
+                    continue
+                dU = 0.0
             else:
                 streak = 0
                 dU *= 0.5
-                if dU < min_step:
-                    raise SolverFailure(f"step cut below the minimum ({min_step:.2e} µm) at "
-                                        f"{self.where()}: {out.reason}")
+            if dU >= min_step:
+                continue
+            recent.clear()
+            if dyn.fallback and not self.dynamic:
+                self.set_dynamic(dyn.fallback_density)
+                self.fallbacks += 1
+                release_at = self.U + sgn * dyn.fallback_hold * self.W
+                dU = 16 * min_step
+                continue
+            how = " with inertia regularization" if self.dynamic else ""
+            where = f"at step {len(self.history['time'])}, {self.where()}"
+            if crawl:
+                raise SolverFailure(f"stalled{how} {where}: {self.crawl_steps} converged steps advanced "
+                                    f"less than one base step ({base:.3g} µm)")
+            raise SolverFailure(f"step cut below the minimum ({min_step:.2e} µm){how} {where}: {out.reason}")

@@ -1,0 +1,133 @@
+"""Robust stepping (issue 4): inertia fallback, provoked failures and their diagnostics."""
+
+import numpy as np
+import pytest
+from conftest import FLAT, GENTLE, cell
+
+from tribocell import solver as solver_mod
+from tribocell.model import Model
+from tribocell.signal import summarize
+from tribocell.simulate import simulate
+from tribocell.store import read_result, write_result
+
+
+def _sabotage(monkeypatch, what, start, stop=np.inf, only_quasi_static=False):
+    """Make every evaluation with start ≤ U/W < stop fail as ``what`` (NaN or inversion)."""
+    evaluate = Model.evaluate
+
+    def bad(self, q, U, p, cs, want_matrix=True):
+        ev = evaluate(self, q, U, p, cs, want_matrix)
+        hit = start <= U / self.W < stop
+        if hit and only_quasi_static and _dynamic_now[0]:
+            hit = False
+        if hit and what == "nan":
+            ev.R[0] = np.nan
+        elif hit:
+            ev.jmin = -0.5
+        return ev
+
+    monkeypatch.setattr(Model, "evaluate", bad)
+
+
+_dynamic_now = [False]
+
+
+@pytest.fixture
+def track_dynamic(monkeypatch):
+    """Expose whether the current step runs with inertia (for quasi-static-only sabotage)."""
+    solve = solver_mod.Newton.solve
+
+    def solve_tracked(self, *a, **k):
+        _dynamic_now[0] = self.inertia is not None
+        return solve(self, *a, **k)
+
+    monkeypatch.setattr(solver_mod.Newton, "solve", solve_tracked)
+    yield
+    _dynamic_now[0] = False
+
+
+@pytest.mark.parametrize("what, message", [("nan", "NaN in the residual"),
+                                           ("inversion", "element inversion")])
+def test_provoked_failure_says_where_and_why_and_keeps_the_partial_result(monkeypatch, tmp_path, what, message):
+    _sabotage(monkeypatch, what, start=0.5)
+    cfg = cell(FLAT, dynamics__fallback=False)
+    r = simulate(cfg)
+    assert not r.converged
+    assert "step cut below the minimum" in r.status and message in r.status
+    assert "U = " in r.status and "V = " in r.status and "at step" in r.status
+    slide = r["slide"][r.sliding]
+    # everything before the sabotaged stretch is kept, nothing at or beyond it
+    assert slide.max() < 0.5 * cfg.cell.width
+    assert slide.max() > 0.5 * cfg.cell.width - cfg.cell.width / cfg.loading.steps_per_pass - 1e-12
+    write_result(r, tmp_path)
+    ds = read_result(tmp_path)
+    assert ds.attrs["status"] == r.status
+    assert ds.sizes["step"] == r.n_steps
+
+
+def test_failure_that_inertia_cannot_pass_says_so(monkeypatch):
+    _sabotage(monkeypatch, "nan", start=0.5)
+    r = simulate(cell(FLAT))  # fallback on by default: tried, and fails too
+    assert "with inertia regularization" in r.status and "NaN in the residual" in r.status
+    assert r["slide"][r.sliding].max() < 0.5 * r.config.cell.width
+
+
+def test_real_kernel_reports_inverted_elements():
+    model = Model(cell(FLAT).resolve(), top="rigid")
+    newton = solver_mod.Newton(model, 1e-8, 5, 1.0)
+    cs = model.initial_state()
+    u = np.zeros(model.n_full)
+    assert newton._eval(model.reduce(u), 0.0, 0.0, cs).jmin > 0  # undeformed: admissible
+    u[model.top_y] = -3 * model.cfg.master.height  # the top row pushed below the bottom
+    with pytest.raises(solver_mod._Invalid, match="element inversion"):
+        newton._eval(model.reduce(u), 0.0, 0.0, cs)
+
+
+def test_fallback_passes_a_quasi_static_failure_and_marks_its_steps(monkeypatch, track_dynamic):
+    cfg = cell(FLAT, dynamics__fallback_hold=0.25)
+    ref = simulate(cfg)
+    assert ref.converged and ref["regularized"].sum() == 0
+    _sabotage(monkeypatch, "nan", start=0.6, stop=0.7, only_quasi_static=True)
+    r = simulate(cfg)
+    assert r.converged, r.status
+    reg = r["regularized"].astype(bool)
+    U = r["slide"] / cfg.cell.width
+    assert reg.any()
+    # regularized from the failure point for fallback_hold passes, then quasi-static again
+    assert U[reg].min() >= 0.6 - 1e-9 and U[reg].min() < 0.6 + 1 / cfg.loading.steps_per_pass
+    assert U[reg].max() <= 0.6 + 0.25 + 1 / cfg.loading.steps_per_pass + 1e-9
+    assert not reg[U > 0.9].any()
+    # flat on flat: the regularized stretch still gives MFC = μ (density far below physical)
+    s = summarize(r)
+    assert s["afc"] == pytest.approx(cfg.interface.mu, rel=1e-6)
+
+
+def test_tiny_density_reproduces_the_quasi_static_signal():
+    base = cell(GENTLE, master__texture__rms=0.15,
+                master__particle={"mr": 8.0, "shift": 2.7, "vf": 0.25})
+    qs = simulate(base)
+    dyn = simulate(base.with_overrides({"dynamics.density": 1e-7}))
+    assert qs.converged and dyn.converged
+    assert dyn["regularized"][dyn.sliding].all() and not qs["regularized"].any()
+    a, b = summarize(qs), summarize(dyn)
+    assert abs(a["afc"] - b["afc"]) < 1e-6
+    assert abs(a["p2p"] - b["p2p"]) < 1e-5 * max(a["p2p"], 1e-3)
+
+
+def test_a_crawling_slide_falls_back_then_stops_with_its_reason(monkeypatch):
+    # every step wider than 1/100 of the base step fails: the slide converges, but crawls
+    advance = solver_mod.Stepper.advance
+
+    def narrow(self, U, p, sliding, v_fixed=None):
+        base = self.W / self.cfg.loading.steps_per_pass
+        if sliding and abs(U - self.U) > base / 100:
+            return solver_mod.StepOutcome(self.q, None, 0, False, "sabotaged", [])
+        return advance(self, U, p, sliding, v_fixed)
+
+    monkeypatch.setattr(solver_mod.Stepper, "advance", narrow)
+    r = simulate(cell(FLAT))
+    assert r.status.startswith("stalled with inertia regularization")
+    assert "40 converged steps advanced less than one base step" in r.status
+    # the quasi-static crawl came first, then the regularized one: both are kept
+    reg = r["regularized"][r.sliding].astype(bool)
+    assert (~reg).sum() >= 40 and reg.sum() >= 40
