@@ -8,7 +8,7 @@ from tribocell import solver as solver_mod
 from tribocell.model import Model
 from tribocell.signal import summarize
 from tribocell.simulate import simulate
-from tribocell.store import read_result, write_result
+from tribocell.store import read_result, summary_dict, write_result
 
 
 def _sabotage(monkeypatch, what, start, stop=np.inf, only_quasi_static=False):
@@ -100,6 +100,7 @@ def test_fallback_passes_a_quasi_static_failure_and_marks_its_steps(monkeypatch,
     # flat on flat: the regularized stretch still gives MFC = μ (density far below physical)
     s = summarize(r)
     assert s["afc"] == pytest.approx(cfg.interface.mu, rel=1e-6)
+    assert summary_dict(r)["regularized_steps"] == reg.sum()
 
 
 def test_tiny_density_reproduces_the_quasi_static_signal():

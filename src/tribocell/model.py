@@ -213,7 +213,7 @@ class Model:
         return self.contact.initial_state()
 
     def mass_data(self, density: float) -> np.ndarray:
-        """Consistent mass matrix ∫ρ N_a N_b dA (theory eq. 7.5) in the reduced CSR pattern.
+        """Consistent mass matrix ∫ρ N_a N_b dA (theory §7.8 eq. 7.5) in the reduced CSR pattern.
 
         ``density`` in MPa·µs²/µm² (units.density_to_internal). Rows and columns of
         prescribed dofs drop out: the plate's horizontal motion U(t) = v̄t has no

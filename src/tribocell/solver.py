@@ -48,7 +48,7 @@ def _check(ev: Evaluation):
 
 @dataclass
 class Inertia:
-    """Newmark step for the scaled-density regularization (docs/theory.md §7.5).
+    """Newmark step for the scaled-density regularization (docs/theory.md §7.8).
 
     With the step's time increment ``dt`` and the last converged (q_n, v_n, a_n),
     the acceleration is a function of the unknown q (eq. 7.6):
@@ -280,7 +280,7 @@ class Stepper:
         self.direction = cfg.loading.direction
         self.velocity = cfg.loading.velocity
         self.fields: list = []
-        # inertia regularization (theory §7.5): off, or on with the scaled density
+        # inertia regularization (theory §7.8): off, or on with the scaled density
         self.dynamic = False
         self._mass = None
         self.v = np.zeros(model.n)  # dq/dt, µm/µs
@@ -460,7 +460,7 @@ class Stepper:
         Where even the minimum step fails quasi-statically and ``dynamics.fallback`` is
         on, the slide goes on with inertia regularization from the last converged state
         (``dynamics.fallback_density``) for ``dynamics.fallback_hold`` passes, then tries
-        quasi-static again (theory §7.5). A given ``dynamics.density`` is used throughout.
+        quasi-static again (theory §7.8). A given ``dynamics.density`` is used throughout.
         """
         dyn = self.cfg.dynamics
         base = self.W / steps_per_pass

@@ -23,7 +23,8 @@ from .units import UNIT_SYSTEM, UNITS
 RESULT_FILE = "result.nc"
 SUMMARY_FILE = "summary.json"
 PLOT_FILE = "mfc.png"
-SUMMARY_KEYS = ("afc", "p2p", "converged", "n_steps", "newton_iterations", "wall_seconds", "status")
+SUMMARY_KEYS = ("afc", "p2p", "converged", "n_steps", "newton_iterations", "wall_seconds", "status",
+                "regularized_steps")
 
 
 def result_to_dataset(result: Result) -> xr.Dataset:
@@ -107,6 +108,8 @@ def summary_dict(result: Result) -> dict:
         "newton_iterations": int(np.sum(result.steps["newton_iterations"])),
         "wall_seconds": float(result.wall_seconds),
         "status": result.status,
+        # steps solved with inertia regularization (dynamics.density or the fallback)
+        "regularized_steps": int(np.sum(result.steps.get("regularized", 0))),
     }
 
 
