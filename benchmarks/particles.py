@@ -1,0 +1,102 @@
+"""Composite master: mesh convergence of P2P and AFC, and the wall time of a 3-pass
+bilateral + particle cell (issue 3). Prints markdown tables (docs/verification.md §6).
+
+    python benchmarks/particles.py              # convergence table + timing
+    python benchmarks/particles.py --timing-only
+    python benchmarks/particles.py --alpha-scan --steps-per-pass 8   # smoothness in α
+
+All on the gentle 10 µm × 6 µm cell (SPEC §3 variant): the default 1 µm cell does not
+reach steady sliding yet (docs/verification.md §4), so it cannot give a P2P. The
+particle: MR = 8, VF = 0.25 (r = 2.185 µm), centred in the master (d = 2.7 µm,
+y = 3 µm above the mean contact line), α = 0.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+
+from tribocell.config import Config
+from tribocell.signal import summarize
+from tribocell.simulate import simulate
+
+BASE = {
+    "cell.width": 10.0,
+    "slave.height": 6.0,
+    "master.height": 6.0,
+    "slave.elements": [3, 6],
+    "loading.ramp_steps": 4,
+    "master.particle": {"mr": 8.0, "alpha": 0.0, "shift": 2.7, "vf": 0.25},
+}
+
+#: master meshes [vertical, horizontal], each 1.5× finer than the previous one
+MESHES = ([8, 16], [12, 24], [18, 36], [27, 54])
+
+
+def run(over: dict) -> tuple[dict, float, object]:
+    cfg = Config().with_overrides({**BASE, **over})
+    t0 = time.perf_counter()
+    r = simulate(cfg)
+    return summarize(r), time.perf_counter() - t0, r
+
+
+def convergence(steps_per_pass: int) -> None:
+    print(f"### P2P and AFC under master-mesh refinement (unilateral, 2 passes, {steps_per_pass} steps/pass)\n")
+    print("| master mesh | dofs | P2P-MFC | AFC | status | wall (s) |")
+    print("|---|---|---|---|---|---|")
+    for mesh in MESHES:
+        s, wall, r = run({"master.elements": mesh, "loading.passes": 2.0, "loading.steps_per_pass": steps_per_pass})
+        dofs = 2 * (mesh[0] + 2) * mesh[1]
+        print(f"| {mesh} | {dofs} | {s['p2p']:.5f} | {s['afc']:.5f} | {r.status} | {wall:.0f} |", flush=True)
+    print()
+
+
+def timing(steps_per_pass: int) -> None:
+    over = {"master.texture.rms": 0.04, "master.elements": [18, 36], "loading.passes": 3.0,
+            "loading.steps_per_pass": steps_per_pass}
+    s, wall, r = run(over)
+    print(f"### 3-pass bilateral + particle cell (gentle 10 µm, master [18, 36], {steps_per_pass} steps/pass)\n")
+    print("| steps | Newton iterations | P2P-MFC | AFC | status | wall (s) | bulk (s) | contact (s) |")
+    print("|---|---|---|---|---|---|---|---|")
+    print(f"| {r.n_steps} | {int(r['newton_iterations'].sum())} | {s['p2p']:.5f} | {s['afc']:.5f} | {r.status} "
+          f"| {wall:.0f} | {r.timings.get('bulk', 0):.1f} | {r.timings.get('contact', 0):.1f} |\n", flush=True)
+
+
+def alpha_scan(steps_per_pass: int, n: int = 7) -> None:
+    """AFC and P2P at neighbouring positions 1/36 apart: differences should be smooth."""
+    import numpy as np
+
+    print(f"### AFC and P2P at α = k/36 (unilateral, master [8, 16], 2 passes, {steps_per_pass} steps/pass)\n")
+    print("| α | P2P-MFC | AFC | status |")
+    print("|---|---|---|---|")
+    rows = []
+    for k in range(n):
+        alpha = k / 36
+        s, _, r = run({"master.elements": [8, 16], "loading.passes": 2.0, "loading.steps_per_pass": steps_per_pass,
+                       "master.particle": {**BASE["master.particle"], "alpha": alpha}})
+        rows.append((s["p2p"], s["afc"]))
+        print(f"| {alpha:.4f} | {s['p2p']:.6f} | {s['afc']:.6f} | {r.status} |", flush=True)
+    p2p, afc = np.array(rows).T
+    print(f"\nmax |Δ²P2P| = {np.abs(np.diff(p2p, 2)).max():.2e} (max |ΔP2P| = {np.abs(np.diff(p2p)).max():.2e}), "
+          f"max |Δ²AFC| = {np.abs(np.diff(afc, 2)).max():.2e} (max |ΔAFC| = {np.abs(np.diff(afc)).max():.2e})\n")
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--steps-per-pass", type=int, default=16)
+    ap.add_argument("--timing-only", action="store_true")
+    ap.add_argument("--alpha-scan", action="store_true", help="only the scan of α = k/36, k = 0..N-1")
+    ap.add_argument("--n-alpha", type=int, default=7, metavar="N")
+    args = ap.parse_args(argv)
+    if args.alpha_scan:
+        alpha_scan(args.steps_per_pass, args.n_alpha)
+        return 0
+    if not args.timing_only:
+        convergence(args.steps_per_pass)
+    timing(args.steps_per_pass)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
