@@ -208,3 +208,15 @@ def test_cli_without_fields_is_an_input_error(tmp_path, capsys):
     assert main(["plot", str(tmp_path / "plain"), "--kind", "snapshot"]) == 1
     assert main(["export", str(tmp_path / "plain")]) == 1
     assert "solver.store_fields=true" in capsys.readouterr().err
+
+
+def test_mp4_animation_or_a_clear_error_without_ffmpeg(ds, tmp_path):
+    from matplotlib.animation import FFMpegWriter
+
+    if FFMpegWriter.isAvailable():
+        path, steps = save_animation(ds, tmp_path / "a.mp4", max_frames=2)
+        assert path.stat().st_size > 0 and len(steps) == 2
+    else:
+        with pytest.raises(ValueError, match="needs ffmpeg"):
+            save_animation(ds, tmp_path / "a.mp4", max_frames=2)
+        assert not (tmp_path / "a.mp4").exists()

@@ -297,6 +297,10 @@ def save_animation(ds, out: str | Path, max_frames: int = 48, fps: int = 8) -> t
 
     if "snapshot_u" not in ds:
         raise ValueError("the result holds no displacement fields: run with solver.store_fields = true")
+    out = Path(out)
+    mp4 = out.suffix.lower() == ".mp4"
+    if mp4 and not FFMpegWriter.isAvailable():
+        raise ValueError(f"writing {out.name} needs ffmpeg, which is not installed: use a .gif name")
     view = view_of(ds)
     stored = ds["snapshot_step"].values
     steps = stored[ds["sliding"].values[stored]]
@@ -317,7 +321,6 @@ def save_animation(ds, out: str | Path, max_frames: int = 48, fps: int = 8) -> t
         return ()
 
     anim = FuncAnimation(fig, frame, frames=len(steps), blit=False)
-    out = Path(out)
-    writer = FFMpegWriter(fps=fps) if out.suffix.lower() == ".mp4" else PillowWriter(fps=fps)
+    writer = FFMpegWriter(fps=fps) if mp4 else PillowWriter(fps=fps)
     anim.save(out, writer=writer, dpi=100)
     return out, steps
