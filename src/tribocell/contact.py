@@ -42,7 +42,7 @@ class ContactState:
     #: contact states (theory §7.2); None: states follow from the trial values
     frozen: tuple | None = None
 
-    def copy(self) -> "ContactState":
+    def copy(self) -> ContactState:
         return ContactState(*(a.copy() for a in (self.lam_bar, self.t_bar, self.zeta_n, self.zeta)))
 
 
@@ -60,6 +60,9 @@ class ContactEval:
     active: np.ndarray  # (n_A,) bool
     stick: np.ndarray  # (n_A,) bool
     m: np.ndarray  # (n_A,) mortar weights m_A (µm)
+    #: with the matrix: nodal gradients (n_A, n_c) of g_A, s_A, κ_A, of the friction
+    #: direction Σ W Y, and ∂t_A/∂u, for the semi-smooth Newton (theory §7.9)
+    grads: dict | None = None
 
     @property
     def dissipation(self) -> float:
@@ -155,7 +158,7 @@ class Contact:
 
     # ------------------------------------------------------------ evaluation
     def evaluate(self, u, state: ContactState, want_matrix=True) -> ContactEval:
-        a, um, us = self.project(u, state)
+        a, _, us = self.project(u, state)
         zeta = state.zeta
         (c, c1, c2), (M, M1, _), idx = self._slave_curve(zeta, us, upto=2)
         nq, p1, ps1 = len(zeta), self.p1, self.ps1
@@ -230,7 +233,7 @@ class Contact:
         t_q = np.sum(self.Nm * t[self.im], axis=1)
         f = np.bincount(ldof.ravel(), weights=(self.w[:, None] * (-lam_q[:, None] * dg + t_q[:, None] * Y)).ravel(),
                         minlength=self.n_c)
-        K = None
+        K = grads = None
         if want_matrix:
             n_c = self.n_c
             # dense nodal gradients (n_A, n_c)
@@ -260,4 +263,5 @@ class Contact:
             Hq = self.w[:, None, None] * (-lam_q[:, None, None] * H_g + t_q[:, None, None] * H_y)
             hidx = (ldof[:, :, None] * n_c + ldof[:, None, :]).ravel()
             K += np.bincount(hidx, weights=Hq.ravel(), minlength=n_c * n_c).reshape(n_c, n_c)
-        return ContactEval(f, K, lam, t, g_A, s_A, k_A, active, stick, self.m)
+            grads = {"g": Gg, "s": Gs, "k": Gk, "Y": GY, "t": Gt, "sgn": sgn}
+        return ContactEval(f, K, lam, t, g_A, s_A, k_A, active, stick, self.m, grads)

@@ -12,6 +12,7 @@ import time
 from dataclasses import dataclass, field
 
 import numpy as np
+import scipy.sparse as sp
 
 from .linsolve import LinearSolver
 from .model import Evaluation, Model
@@ -252,6 +253,122 @@ def solve_step(newton: Newton, q0, U, p, cs, aug_tol, max_aug, p_ref, v_fixed=Fa
                        f"{max(d_lam, d_t):.2e} > {aug_tol:.0e})", hist)
 
 
+class SemiSmooth:
+    """Semi-smooth Newton on the augmented Lagrangian (Alart–Curnier, theory §7.9).
+
+    The nodal multipliers λ_A, t_A are unknowns next to q, with the complementarity
+    functions C_N = λ − ⟨λ − ε_N g⟩₊ and C_T = t − proj_{[−μλ̂κ, μλ̂κ]}(t + ε_T s), so one
+    Newton loop replaces the Uzawa loop and its many augmentations. The contact force and
+    its displacement tangent are those of :meth:`Contact.evaluate` with λ̄ = λ, t̄ = t.
+    """
+
+    def __init__(self, newton: Newton):
+        self.newton = newton
+        self.linear = LinearSolver()
+        m = newton.model
+        self.n, self.nA = m.n, m.contact.n_A
+        ok = m.contact_eq >= 0
+        self._ok = ok
+        self._ceq = m.contact_eq[ok]
+
+    def _residual(self, ev, lam, t, p_ref, W):
+        c = ev.contact
+        CN, CT = lam - c.lam, t - c.t
+        nw = self.newton
+        r = max(float(np.max(np.abs(ev.R))) / nw.force_scale / nw.tol,
+                float(np.max(np.abs(CN), initial=0.0)) / p_ref / self.aug_tol,
+                float(np.max(np.abs(CT), initial=0.0)) / (p_ref * W) / self.aug_tol)
+        return CN, CT, r
+
+    def _jacobian(self, ev):
+        c = ev.contact
+        G = c.grads
+        mu = self.newton.model.contact.mu
+        eps_n = self.newton.model.contact.eps_n
+        act = c.active.astype(float)
+        stick = c.stick.astype(float)
+        slip = (c.active & ~c.stick).astype(float)
+        ok, ceq, n, nA = self._ok, self._ceq, self.n, self.nA
+        dsl = mu * c.kappa * G["sgn"] * slip  # ∂t̂/∂λ on slip nodes
+        m = c.m
+        B_lam = (m[:, None] * (-G["g"] * act[:, None] + G["Y"] * dsl[:, None]))[:, ok]  # (nA, n_ok)
+        B_t = (m[:, None] * G["Y"] * stick[:, None])[:, ok]
+        D_lu = (eps_n * G["g"] * act[:, None])[:, ok]
+        D_tu = -G["t"][:, ok]
+        A = np.arange(nA)
+        K = ev.K.tocoo()
+        n_ok = len(ceq)
+        rows = [K.row, np.tile(ceq, nA), np.tile(ceq, nA), np.repeat(n + A, n_ok), np.repeat(n + nA + A, n_ok),
+                n + A, n + nA + A, n + nA + A]
+        cols = [K.col, np.repeat(n + A, n_ok), np.repeat(n + nA + A, n_ok), np.tile(ceq, nA), np.tile(ceq, nA),
+                n + A, n + A, n + nA + A]
+        data = [K.data, B_lam.ravel(), B_t.ravel(), D_lu.ravel(), D_tu.ravel(), 1.0 - act, -dsl, 1.0 - stick]
+        N = n + 2 * nA
+        J = sp.csr_matrix((np.concatenate(data), (np.concatenate(rows), np.concatenate(cols))), shape=(N, N))
+        J.sort_indices()
+        return J
+
+    def solve(self, q0, U, p, cs, aug_tol, p_ref, v_fixed=False) -> StepOutcome:
+        nw = self.newton
+        self.aug_tol = aug_tol
+        W = nw.model.W
+        nA = self.nA
+        q = q0.copy()
+        cs.frozen = None
+        zeta0 = cs.zeta.copy()
+        try:
+            ev, _ = nw._evaluate(q, U, p, cs, v_fixed)
+        except _Invalid as err:
+            cs.zeta[:] = zeta0
+            return StepOutcome(q, None, 0, False, f"invalid predictor: {err}", [])
+        lam, t = cs.lam_bar.copy(), cs.t_bar.copy()
+        CN, CT, r = self._residual(ev, lam, t, p_ref, W)
+        res = [r]
+        for it in range(1, nw.max_iter + 1):
+            if r <= 1.0:
+                return StepOutcome(q, ev, it - 1, True, "", [res])
+            if it >= nw.stall_after and r > nw.stall_residual / nw.tol:
+                break
+            t0 = time.perf_counter()
+            J = self._jacobian(ev)
+            dx = -self.linear.solve(J, np.concatenate([ev.R, CN, CT]))
+            nw.timings["solve"] += time.perf_counter() - t0
+            if not np.all(np.isfinite(dx)):
+                return StepOutcome(q, ev, it, False, "singular tangent (NaN in the Newton update)", [res])
+            dq, dl, dt = dx[: self.n], dx[self.n : self.n + nA], dx[self.n + nA :]
+            alpha, reason, best = 1.0, "", None
+            zeta_keep = cs.zeta.copy()
+            for _ in range(nw.max_backtrack):
+                cs.lam_bar[:] = lam + alpha * dl
+                cs.t_bar[:] = t + alpha * dt
+                try:
+                    trial, _ = nw._evaluate(q + alpha * dq, U, p, cs, v_fixed, want_matrix=True)
+                    tr = self._residual(trial, cs.lam_bar, cs.t_bar, p_ref, W)
+                    if best is None or tr[2] < best[0][2]:
+                        best = (tr, alpha, trial, cs.zeta.copy())
+                    if tr[2] < r:
+                        break
+                except _Invalid as err:
+                    reason = str(err)
+                cs.zeta[:] = zeta_keep
+                alpha *= 0.5
+            if best is None:
+                cs.zeta[:] = zeta_keep
+                cs.lam_bar[:], cs.t_bar[:] = lam, t
+                return StepOutcome(q, ev, it, False, reason, [res])
+            (CN, CT, r), alpha, ev, zeta = best
+            cs.zeta[:] = zeta
+            q = q + alpha * dq
+            lam, t = lam + alpha * dl, t + alpha * dt
+            cs.lam_bar[:], cs.t_bar[:] = lam, t
+            res.append(r)
+        if r <= 1.0:
+            return StepOutcome(q, ev, len(res) - 1, True, "", [res])
+        return StepOutcome(q, ev, len(res) - 1, False,
+                           f"semi-smooth Newton did not converge in {len(res) - 1} iterations "
+                           f"(scaled residual {r:.2e} > 1)", [res])
+
+
 class Stepper:
     """Drives a :class:`Model` through approach, pressure ramp and sliding.
 
@@ -287,6 +404,7 @@ class Stepper:
         self.a = np.zeros(model.n)
         self._inertia = None
         self.fallbacks = 0  # how often the quasi-static slide fell back to inertia
+        self._ssn = None
         self.crawl_steps = 40  # converged steps that must advance at least one base step
 
     @property
@@ -320,7 +438,12 @@ class Stepper:
     def _attempt(self, q_pred, U, p, v_fixed):
         cs = self.cs.copy()
         s = self.cfg.solver
-        out = solve_step(self.newton, q_pred, U, p, cs, s.aug_tol, s.max_augmentations, self.p_bar, v_fixed)
+        if s.contact_solver == "semismooth":
+            if self._ssn is None or self._ssn.newton is not self.newton:
+                self._ssn = SemiSmooth(self.newton)
+            out = self._ssn.solve(q_pred, U, p, cs, s.aug_tol, self.p_bar, v_fixed)
+        else:
+            out = solve_step(self.newton, q_pred, U, p, cs, s.aug_tol, s.max_augmentations, self.p_bar, v_fixed)
         return out, cs
 
     def _commit(self, out: StepOutcome, cs, U, p, sliding):

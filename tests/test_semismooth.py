@@ -1,0 +1,81 @@
+"""Semi-smooth Newton on the augmented Lagrangian (theory §7.9): Jacobian and solution."""
+
+import numpy as np
+import pytest
+from conftest import GENTLE, cell
+
+from tribocell.model import Model
+from tribocell.signal import summarize
+from tribocell.simulate import simulate
+from tribocell.solver import SemiSmooth, Stepper
+
+
+@pytest.fixture(scope="module")
+def sliding_state():
+    """The gentle cell a third of a pass into sliding: inactive, stick and slip nodes."""
+    cfg = cell(GENTLE, interface__mu=0.3, loading__pressure=0.1).resolve()
+    st = Stepper(Model(cfg, top="rigid"), cfg)
+    st.approach()
+    st.ramp(cfg.loading.ramp_steps)
+    st.slide(0.3 * cfg.cell.width, cfg.loading.steps_per_pass)
+    return cfg, st
+
+
+def _F(ssn, st, x, U):
+    """The semi-smooth residual [R; C_N; C_T] at x = (q, λ, t) and its Jacobian."""
+    n, nA = ssn.n, ssn.nA
+    cs = st.cs.copy()
+    cs.lam_bar[:], cs.t_bar[:] = x[n : n + nA], x[n + nA :]
+    ev, _ = st.newton._evaluate(x[:n], U, st.p, cs, False)
+    c = ev.contact
+    return np.concatenate([ev.R, cs.lam_bar - c.lam, cs.t_bar - c.t]), ev
+
+
+def test_bordered_jacobian_matches_finite_differences(sliding_state):
+    cfg, st = sliding_state
+    ssn = SemiSmooth(st.newton)
+    ssn.aug_tol = cfg.solver.aug_tol
+    U = st.U + 0.2 * cfg.cell.width / cfg.loading.steps_per_pass  # off equilibrium, states mixed
+    # converged stick nodes may sit right at the slip limit (a kink a finite difference
+    # would straddle): move those multipliers away from the limit
+    contact = st.model.contact
+    cs = st.cs.copy()
+    ev, _ = st.newton._evaluate(st.q, U, st.p, cs, True)
+    c = ev.contact
+    margin = np.abs(cs.t_bar + contact.eps_t * c.s) - contact.mu * c.lam * c.kappa
+    near = c.active & (np.abs(margin) < 1e-2 * np.abs(c.t).max())
+    away = np.where(margin > 0, 1.0, -1.0)  # slip nodes further out, stick nodes further in
+    cs.t_bar[near] += (away * np.sign(cs.t_bar))[near] * 2e-2 * np.abs(c.t).max()
+    x0 = np.concatenate([st.q, cs.lam_bar, cs.t_bar])
+    ev, _ = st.newton._evaluate(st.q, U, st.p, cs, True)
+    c = ev.contact
+    assert c.active.any() and (~c.active).any()
+    assert c.stick.any() and (c.active & ~c.stick).any()
+    J = ssn._jacobian(ev).toarray()
+    rng = np.random.default_rng(3)
+    n, nA = ssn.n, ssn.nA
+    ceq = st.model.contact_eq[st.model.contact_eq >= 0]
+    cols = np.concatenate([rng.choice(ceq, 12, replace=False), rng.choice(n, 4, replace=False),
+                           n + np.flatnonzero(c.active), n + nA + np.flatnonzero(c.active)])
+    scale = np.abs(J).max()
+    for j in cols:
+        # small h: with ε_T ≈ 1e5 a stick node is close to its slip limit in u
+        h = 1e-9 if j < n else 1e-9 * max(1.0, abs(x0[j]))
+        e = np.zeros_like(x0)
+        e[j] = h
+        fp, _ = _F(ssn, st, x0 + e, U)
+        fm, _ = _F(ssn, st, x0 - e, U)
+        fd = (fp - fm) / (2 * h)
+        assert np.max(np.abs(fd - J[:, j])) < 1e-5 * scale, f"column {j}"
+
+
+def test_semismooth_and_uzawa_reach_the_same_signal():
+    base = cell(GENTLE)
+    uz = simulate(base)
+    ss = simulate(base.with_overrides({"solver.contact_solver": "semismooth"}))
+    assert uz.converged and ss.converged
+    a, b = summarize(uz), summarize(ss)
+    # both satisfy the constraints to aug_tol (1e-4 of p̄): the AFC agrees far better
+    assert abs(a["afc"] - b["afc"]) < 1e-5
+    np.testing.assert_allclose(np.interp(0.6, ss["t_over_T"][ss.sliding], ss["mfc"][ss.sliding]),
+                               np.interp(0.6, uz["t_over_T"][uz.sliding], uz["mfc"][uz.sliding]), atol=1e-5)
