@@ -38,7 +38,7 @@ def test_defaults_are_the_spec_table():
     assert c.slave.height == c.master.height == 0.6
     assert c.cell.width == 1.0
     assert math.isclose(c.period, 0.1)
-    assert c.master.elements == (45, 27)
+    assert c.master.elements == (45, 54)  # SPEC [45, 27] "or finer": see DEFAULT_ELEMENTS
     assert c.slave.elements == (4, 3)
     assert c.slave.material == c.master.material == "ogden_type"
     assert c.master.particle is None and c.master.particles == []
@@ -183,8 +183,8 @@ def test_load_config_overrides(tmp_path):
 def test_element_scaling():
     c = Config().with_overrides({"cell.width": 2.0, "master.height": 0.9, "slave.height": 0.3,
                                 "slave.texture.rms": 0.1}).resolve()
-    assert c.master.elements == (round(45 * 1.5), 54)  # 67.5 rounds half up to 68
-    assert c.master.elements == (68, 54)
+    assert c.master.elements == (round(45 * 1.5), 2 * 54)  # 67.5 rounds half up to 68
+    assert c.master.elements == (68, 108)
     assert c.slave.elements == (2, 6)
     tiny = Config().with_overrides({"cell.width": 0.1, "slave.height": 0.05,
                                     "slave.texture.rms": 0.01}).resolve()

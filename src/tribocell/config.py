@@ -35,7 +35,11 @@ DEFAULT_PARTICLE_RADIUS = math.sqrt(DEFAULT_VF * 1.0 * 0.6 / math.pi)
 #: reference cell and meshes for the element-scaling rule of :meth:`Config.resolve`
 REFERENCE_WIDTH = 1.0
 REFERENCE_HEIGHT = 0.6
-DEFAULT_ELEMENTS = {"slave": (4, 3), "master": (45, 27)}
+#: reference meshes [vertical, horizontal] at W = 1 µm, H = 0.6 µm. SPEC §3 gives the master
+#: [45, 27] "or finer"; with 27 elements across the period the default cell stalls at
+#: U ≈ 0.25 W (MFC 0.19, still rising), with 54 it reaches steady sliding at MFC ≈ 0.222
+#: (docs/verification.md §3), so the master default is twice as fine horizontally.
+DEFAULT_ELEMENTS = {"slave": (4, 3), "master": (45, 54)}
 
 Material = Literal["ogden_type", "neo_hookean"]
 Positive = Annotated[float, Field(gt=0)]
@@ -225,7 +229,7 @@ class Config(_Model):
     def resolve(self) -> Config:
         """A copy with every default that depends on other keys filled in.
 
-        * ``elements`` not given: the reference meshes (slave [4, 3], master [45, 27]
+        * ``elements`` not given: the reference meshes (slave [4, 3], master [45, 54]
           at W = 1, H = 0.6) scaled so the element size stays:
           vertical = max(1, round(nv0 · H / 0.6)), horizontal = max(1, round(nh0 · W / 1)),
           rounding halves up. Given elements are used as is.
