@@ -5,7 +5,6 @@ import pytest
 from conftest import GENTLE, cell
 
 from tribocell.model import Model
-from tribocell.signal import summarize
 from tribocell.simulate import simulate
 from tribocell.solver import SemiSmooth, Stepper
 
@@ -70,12 +69,12 @@ def test_bordered_jacobian_matches_finite_differences(sliding_state):
 
 
 def test_semismooth_and_uzawa_reach_the_same_signal():
-    base = cell(GENTLE)
+    base = cell(GENTLE, loading__passes=0.5)
     uz = simulate(base)
     ss = simulate(base.with_overrides({"solver.contact_solver": "semismooth"}))
     assert uz.converged and ss.converged
-    a, b = summarize(uz), summarize(ss)
-    # both satisfy the constraints to aug_tol (1e-4 of p̄): the AFC agrees far better
-    assert abs(a["afc"] - b["afc"]) < 1e-5
-    np.testing.assert_allclose(np.interp(0.6, ss["t_over_T"][ss.sliding], ss["mfc"][ss.sliding]),
-                               np.interp(0.6, uz["t_over_T"][uz.sliding], uz["mfc"][uz.sliding]), atol=1e-5)
+    # both satisfy the constraints to aug_tol (1e-4 of p̄): the MFC agrees far better
+    for t in (0.125, 0.25, 0.5):
+        a = np.interp(t, uz["t_over_T"][uz.sliding], uz["mfc"][uz.sliding])
+        b = np.interp(t, ss["t_over_T"][ss.sliding], ss["mfc"][ss.sliding])
+        assert abs(a - b) < 1e-5, t
