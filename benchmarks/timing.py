@@ -37,9 +37,14 @@ def main(argv=None):
     print(f"AFC, P2P          : {s['afc']:.6f}, {s['p2p']:.3e}")
     print(f"wall time         : {r.wall_seconds:.2f} s")
     print(f"Newton iterations : {its}")
+    n_sol, n_ev = int(t.get("n_solves", 0)), int(t.get("n_evaluations", 0))
+    print(f"all iterations    : {n_sol} linear solves, {n_ev} evaluations (failed attempts and "
+          f"line-search trials included)")
     for k in ("bulk", "contact", "solve"):
-        print(f"  {k:<16}: {t.get(k, 0):7.2f} s  ({1e3 * t.get(k, 0) / max(its, 1):6.2f} ms per iteration)")
+        print(f"  {k:<16}: {t.get(k, 0):7.2f} s  ({1e3 * t.get(k, 0) / max(its, 1):6.2f} ms per converged-step "
+              f"iteration, {1e3 * t.get(k, 0) / max(n_sol, 1):6.2f} ms per solve)")
     per_it = r.wall_seconds / max(its, 1)
+    per_solve = r.wall_seconds / max(n_sol, 1)
     # one factorization + solve of a tangent of the same pattern
     model = Model(cfg)
     st_q = np.zeros(model.n)
@@ -55,7 +60,10 @@ def main(argv=None):
         ls.solve(K, ev.R)
     t_fact = (time.perf_counter() - t0) / n_rep
     print(f"one factor+solve  : {1e3 * t_fact:.2f} ms ({ls.backend}, {model.n} dofs, nnz {model.nnz})")
-    print(f"wall per iteration: {1e3 * per_it:.2f} ms = {per_it / t_fact:.2f} x factor+solve")
+    print(f"wall per iteration: {1e3 * per_it:.2f} ms = {per_it / t_fact:.2f} x factor+solve "
+          f"(converged-step iterations only)")
+    print(f"wall per solve    : {1e3 * per_solve:.2f} ms = {per_solve / t_fact:.2f} x factor+solve "
+          f"(every Newton iteration, also of failed attempts)")
 
 
 if __name__ == "__main__":

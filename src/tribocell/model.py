@@ -97,7 +97,7 @@ class Model:
                                cfg.solver.contact_points, cfg.interface.mu, self.eps_n, self.eps_t)
         self._number_dofs()
         self._build_pattern()
-        self.timings = {"bulk": 0.0, "contact": 0.0}
+        self.timings = {"bulk": 0.0, "contact": 0.0, "n_evaluations": 0}
 
     @staticmethod
     def _body(mesh, dof0, bcfg):
@@ -254,6 +254,7 @@ class Model:
                                 minlength=self.nnz)
         self.timings["bulk"] += t1 - t0
         self.timings["contact"] += time.perf_counter() - t1
+        self.timings["n_evaluations"] += 1
         free = self.eq >= 0
         R = np.bincount(self.eq[free], weights=f[free], minlength=self.n) - pressure * self.f_ext_unit
         K = sp.csr_matrix((data, self.indices, self.indptr), shape=(self.n, self.n)) if want_matrix else None

@@ -158,6 +158,7 @@ class Newton:
             t0 = time.perf_counter()
             dq = -self.linear.solve(ev.K, ev.R)
             self.timings["solve"] += time.perf_counter() - t0
+            self.timings["n_solves"] = self.timings.get("n_solves", 0) + 1
             if not np.all(np.isfinite(dq)):
                 return NewtonOutcome(q, ev, it, res, False, "singular tangent (NaN in the Newton update)")
             alpha, reason = 1.0, ""
@@ -333,6 +334,7 @@ class SemiSmooth:
             J = self._jacobian(ev)
             dx = -self.linear.solve(J, np.concatenate([ev.R, CN, CT]))
             nw.timings["solve"] += time.perf_counter() - t0
+            nw.timings["n_solves"] = nw.timings.get("n_solves", 0) + 1
             if not np.all(np.isfinite(dx)):
                 return StepOutcome(q, ev, it, False, "singular tangent (NaN in the Newton update)", [res])
             dq, dl, dt = dx[: self.n], dx[self.n : self.n + nA], dx[self.n + nA :]

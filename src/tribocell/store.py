@@ -63,7 +63,11 @@ def result_to_dataset(result: Result) -> xr.Dataset:
         "p2p": summary["p2p"],
         "wall_seconds": float(result.wall_seconds),
     }
-    attrs.update({f"timing_{k}_seconds": float(v) for k, v in result.timings.items()})
+    for k, v in result.timings.items():  # seconds, and counts (n_solves, n_evaluations)
+        if k.startswith("n_"):
+            attrs[f"count_{k[2:]}"] = int(v)
+        else:
+            attrs[f"timing_{k}_seconds"] = float(v)
     return xr.Dataset(data_vars, coords=coords, attrs=attrs)
 
 
