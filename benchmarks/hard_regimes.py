@@ -1,0 +1,71 @@
+"""Hard regimes (issue #4): does every corner of the study box run to the end?
+
+The box: μ up to 0.5, MR from 1e-4 to 1e2, p̄ from 0.05 to 2 MPa, G_s from 0.5 to
+100 MPa, with a particle near the surface. Each case takes one parameter to one end of
+its range, the others at the base (the default cell with a particle, unless ``--base``
+or ``--set`` say otherwise). The table prints, per case, whether the run completed, how
+many steps needed inertia regularization, the wall time and AFC/P2P.
+
+    python benchmarks/hard_regimes.py                          # default cell, 3 passes
+    python benchmarks/hard_regimes.py --passes 0.5 --base examples/cell_10um.toml \\
+        --set master.particle.vf=0.25 --set master.particle.shift=2.5   # quick look
+
+Runs are sequential and in-process (one core); a full table on the default cell takes
+hours here.
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+
+from tribocell.config import ConfigError, load_config
+from tribocell.signal import summarize
+from tribocell.simulate import simulate
+
+#: (label, overrides) — each one end of one range of the box
+CASES = [
+    ("base", {}),
+    ("mu = 0.5", {"interface.mu": 0.5}),
+    ("MR = 1e-4", {"master.particle.mr": 1e-4}),
+    ("MR = 1e2", {"master.particle.mr": 1e2}),
+    ("p = 0.05 MPa", {"loading.pressure": 0.05}),
+    ("p = 2 MPa", {"loading.pressure": 2.0}),
+    ("G_s = 0.5 MPa", {"slave.shear_modulus": 0.5}),
+    ("G_s = 100 MPa", {"slave.shear_modulus": 100.0}),
+]
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--base", help="base config file (default: the default cell)")
+    ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
+    ap.add_argument("--passes", type=float, default=3.0)
+    ap.add_argument("--only", nargs="*", help="labels of the cases to run (default: all)")
+    args = ap.parse_args(argv)
+    base = load_config(args.base, ["master.particle.mr=8", "master.particle.shift=-0.02",
+                                   f"loading.passes={args.passes}", *args.set])
+    rows = []
+    print(f"{'case':<16} {'completed':>9} {'regularized':>11} {'wall s':>8} {'AFC':>9} {'P2P':>9}  status")
+    for label, over in CASES:
+        if args.only and label not in args.only:
+            continue
+        try:
+            cfg = base.with_overrides(over)
+        except ConfigError as err:  # e.g. a particle the case's geometry rejects
+            print(f"{label:<16} {'invalid':>9} {'':>11} {'':>8} {'':>9} {'':>9}  {err}")
+            continue
+        t0 = time.perf_counter()
+        r = simulate(cfg)
+        s = summarize(r)
+        n_reg = int(r.steps["regularized"].sum())
+        row = (label, r.converged, n_reg, time.perf_counter() - t0, s["afc"], s["p2p"], r.status)
+        rows.append(row)
+        print(f"{label:<16} {'yes' if r.converged else 'no':>9} {n_reg:>11d} {row[3]:8.1f} "
+              f"{s['afc']:9.5f} {s['p2p']:9.5f}  {r.status[:100]}", flush=True)
+    done = sum(r[1] for r in rows)
+    print(f"\n{done}/{len(rows)} completed, {sum(r[2] for r in rows)} regularized steps in all")
+
+
+if __name__ == "__main__":
+    main()
