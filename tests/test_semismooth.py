@@ -21,13 +21,14 @@ def sliding_state():
 
 
 def _F(ssn, st, x, U):
-    """The semi-smooth residual [R; C_N; C_T] at x = (q, λ, t) and its Jacobian."""
+    """The semi-smooth residual [R; C_N/ε_N; C_T/ε_T] at x = (q, λ, t), and the evaluation."""
     n, nA = ssn.n, ssn.nA
     cs = st.cs.copy()
     cs.lam_bar[:], cs.t_bar[:] = x[n : n + nA], x[n + nA :]
     ev, _ = st.newton._evaluate(x[:n], U, st.p, cs, False)
     c = ev.contact
-    return np.concatenate([ev.R, cs.lam_bar - c.lam, cs.t_bar - c.t]), ev
+    k = st.model.contact  # the Jacobian's constraint rows are C_N/ε_N and C_T/ε_T
+    return np.concatenate([ev.R, (cs.lam_bar - c.lam) / k.eps_n, (cs.t_bar - c.t) / k.eps_t]), ev
 
 
 def test_bordered_jacobian_matches_finite_differences(sliding_state):

@@ -303,7 +303,11 @@ class SemiSmooth:
                 n + A, n + nA + A, n + nA + A]
         cols = [K.col, np.repeat(n + A, n_ok), np.repeat(n + nA + A, n_ok), np.tile(ceq, nA), np.tile(ceq, nA),
                 n + A, n + A, n + nA + A]
-        data = [K.data, B_lam.ravel(), B_t.ravel(), D_lu.ravel(), D_tu.ravel(), 1.0 - act, -dsl, 1.0 - stick]
+        # constraint rows divided by the penalties (C_N/ε_N, C_T/ε_T): the same Newton step,
+        # but entries of the size of the gap and slip gradients, not 1e4–1e5 times larger
+        sn, st = 1.0 / eps_n, 1.0 / self.newton.model.contact.eps_t
+        data = [K.data, B_lam.ravel(), B_t.ravel(), sn * D_lu.ravel(), st * D_tu.ravel(), sn * (1.0 - act),
+                -st * dsl, st * (1.0 - stick)]
         N = n + 2 * nA
         J = sp.csr_matrix((np.concatenate(data), (np.concatenate(rows), np.concatenate(cols))), shape=(N, N))
         J.sort_indices()
@@ -332,7 +336,8 @@ class SemiSmooth:
                 break
             t0 = time.perf_counter()
             J = self._jacobian(ev)
-            dx = -self.linear.solve(J, np.concatenate([ev.R, CN, CT]))
+            c = nw.model.contact
+            dx = -self.linear.solve(J, np.concatenate([ev.R, CN / c.eps_n, CT / c.eps_t]))
             nw.timings["solve"] += time.perf_counter() - t0
             nw.timings["n_solves"] = nw.timings.get("n_solves", 0) + 1
             if not np.all(np.isfinite(dx)):
