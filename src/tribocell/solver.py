@@ -84,12 +84,12 @@ class Inertia:
     def velocity(self, a):
         return self.v_n + self.dt * ((1.0 - self.gamma) * self.a_n + self.gamma * a)
 
-    def add(self, ev, q):
-        import scipy.sparse as sp
+    def __post_init__(self):
+        n = len(self.indptr) - 1
+        self._M = sp.csr_matrix((self.mass, self.indices, self.indptr), shape=(n, n))
 
-        n = len(q)
-        M = sp.csr_matrix((self.mass, self.indices, self.indptr), shape=(n, n))
-        ev.R += M @ self.accel(q)
+    def add(self, ev, q):
+        ev.R += self._M @ self.accel(q)
         if ev.K is not None:
             ev.K.data += self.mass / (self.beta * self.dt * self.dt)
 
@@ -130,6 +130,14 @@ class Newton:
             ev.K.data[self.model.v_slots] = 0.0
             ev.K.data[self.model.diag_slots[k]] = 1.0
 
+    def linear_solve(self, linear, A, b):
+        """A solve of ``linear``, timed and counted in :attr:`timings`."""
+        t0 = time.perf_counter()
+        x = linear.solve(A, b)
+        self.timings["solve"] += time.perf_counter() - t0
+        self.timings["n_solves"] = self.timings.get("n_solves", 0) + 1
+        return x
+
     def _evaluate(self, q, U, p, cs, v_fixed, want_matrix=True):
         """Admissible evaluation with V control applied, and its relative residual."""
         ev = self._eval(q, U, p, cs, want_matrix)
@@ -155,10 +163,7 @@ class Newton:
                 # states; hold them fixed so that it converges (theory §7.2)
                 c = ev.contact
                 cs.frozen = (c.active.copy(), c.stick.copy(), np.sign(c.t))
-            t0 = time.perf_counter()
-            dq = -self.linear.solve(ev.K, ev.R)
-            self.timings["solve"] += time.perf_counter() - t0
-            self.timings["n_solves"] = self.timings.get("n_solves", 0) + 1
+            dq = -self.linear_solve(self.linear, ev.K, ev.R)
             if not np.all(np.isfinite(dq)):
                 return NewtonOutcome(q, ev, it, res, False, "singular tangent (NaN in the Newton update)")
             alpha, reason = 1.0, ""
@@ -270,7 +275,14 @@ class SemiSmooth:
         self.n, self.nA = m.n, m.contact.n_A
         ok = m.contact_eq >= 0
         self._ok = ok
-        self._ceq = m.contact_eq[ok]
+        ceq = m.contact_eq[ok]
+        # the bordered matrix's pattern is fixed: K's CSR pattern, then the dense borders
+        n, nA, n_ok, A = self.n, self.nA, len(ceq), np.arange(self.nA)
+        k_rows = np.repeat(np.arange(n), np.diff(m.indptr))
+        self._rows = np.concatenate([k_rows, np.tile(ceq, nA), np.tile(ceq, nA), np.repeat(n + A, n_ok),
+                                     np.repeat(n + nA + A, n_ok), n + A, n + nA + A, n + nA + A])
+        self._cols = np.concatenate([m.indices, np.repeat(n + A, n_ok), np.repeat(n + nA + A, n_ok),
+                                     np.tile(ceq, nA), np.tile(ceq, nA), n + A, n + A, n + nA + A])
 
     def _residual(self, ev, lam, t, p_ref, W):
         c = ev.contact
@@ -289,27 +301,20 @@ class SemiSmooth:
         act = c.active.astype(float)
         stick = c.stick.astype(float)
         slip = (c.active & ~c.stick).astype(float)
-        ok, ceq, n, nA = self._ok, self._ceq, self.n, self.nA
+        ok, n, nA = self._ok, self.n, self.nA
         dsl = mu * c.kappa * G["sgn"] * slip  # ∂t̂/∂λ on slip nodes
         m = c.m
         B_lam = (m[:, None] * (-G["g"] * act[:, None] + G["Y"] * dsl[:, None]))[:, ok]  # (nA, n_ok)
         B_t = (m[:, None] * G["Y"] * stick[:, None])[:, ok]
         D_lu = (eps_n * G["g"] * act[:, None])[:, ok]
         D_tu = -G["t"][:, ok]
-        A = np.arange(nA)
-        K = ev.K.tocoo()
-        n_ok = len(ceq)
-        rows = [K.row, np.tile(ceq, nA), np.tile(ceq, nA), np.repeat(n + A, n_ok), np.repeat(n + nA + A, n_ok),
-                n + A, n + nA + A, n + nA + A]
-        cols = [K.col, np.repeat(n + A, n_ok), np.repeat(n + nA + A, n_ok), np.tile(ceq, nA), np.tile(ceq, nA),
-                n + A, n + A, n + nA + A]
         # constraint rows divided by the penalties (C_N/ε_N, C_T/ε_T): the same Newton step,
         # but entries of the size of the gap and slip gradients, not 1e4–1e5 times larger
         sn, st = 1.0 / eps_n, 1.0 / self.newton.model.contact.eps_t
-        data = [K.data, B_lam.ravel(), B_t.ravel(), sn * D_lu.ravel(), st * D_tu.ravel(), sn * (1.0 - act),
+        data = [ev.K.data, B_lam.ravel(), B_t.ravel(), sn * D_lu.ravel(), st * D_tu.ravel(), sn * (1.0 - act),
                 -st * dsl, st * (1.0 - stick)]
         N = n + 2 * nA
-        J = sp.csr_matrix((np.concatenate(data), (np.concatenate(rows), np.concatenate(cols))), shape=(N, N))
+        J = sp.csr_matrix((np.concatenate(data), (self._rows, self._cols)), shape=(N, N))
         J.sort_indices()
         return J
 
@@ -334,12 +339,9 @@ class SemiSmooth:
                 return StepOutcome(q, ev, it - 1, True, "", [res])
             if it >= nw.stall_after and r > nw.stall_residual / nw.tol:
                 break
-            t0 = time.perf_counter()
             J = self._jacobian(ev)
             c = nw.model.contact
-            dx = -self.linear.solve(J, np.concatenate([ev.R, CN / c.eps_n, CT / c.eps_t]))
-            nw.timings["solve"] += time.perf_counter() - t0
-            nw.timings["n_solves"] = nw.timings.get("n_solves", 0) + 1
+            dx = -nw.linear_solve(self.linear, J, np.concatenate([ev.R, CN / c.eps_n, CT / c.eps_t]))
             if not np.all(np.isfinite(dx)):
                 return StepOutcome(q, ev, it, False, "singular tangent (NaN in the Newton update)", [res])
             dq, dl, dt = dx[: self.n], dx[self.n : self.n + nA], dx[self.n + nA :]
