@@ -6,7 +6,7 @@ import pytest
 from tribocell.config import Config
 from tribocell.geometry import build_mesh
 from tribocell.model import body_maps
-from tribocell.spline import Basis1D
+from tribocell.spline import Basis1D, gauss_points, periodic_shift
 from tribocell.texture import FourierProfile
 
 
@@ -65,3 +65,27 @@ def test_body_areas_and_initial_touch():
     bottom_master = mmap.surface(xi)[:, 1].min()
     assert bottom_master == pytest.approx(top_slave, abs=1e-12)
     assert mmap.surface(np.array(0.5))[1] == pytest.approx(bottom_master, abs=1e-12)
+
+
+@pytest.mark.parametrize("degree", [2, 3])
+def test_periodic_shift_is_exact_for_whole_elements_and_high_order_otherwise(degree):
+    """S(s) c represents the spline shifted by s (theory §7.6 eq. 7.3)."""
+    n = 12
+    b = Basis1D(degree, n, True)
+    c = np.random.default_rng(1).standard_normal(n)
+    assert np.allclose(periodic_shift(b, 3 / n) @ c, np.roll(c, -3), atol=1e-12)
+    assert np.allclose(periodic_shift(b, -1 / n) @ c, np.roll(c, 1), atol=1e-12)
+    # a smooth periodic function: the shift error falls like h^(p+1)
+    errs = []
+    for m in (16, 32):
+        bm = Basis1D(degree, m, True)
+        x, _, e = gauss_points(m, degree + 1)
+        N, idx = bm.eval(x, 0, e)
+        A = np.zeros((len(x), m))
+        np.add.at(A, (np.arange(len(x))[:, None], idx), N)
+        f = np.sin(2 * np.pi * x)
+        coef = np.linalg.lstsq(A, f, rcond=None)[0]
+        s = 0.37 / m
+        shifted = A @ (periodic_shift(bm, s) @ coef)
+        errs.append(np.max(np.abs(shifted - np.sin(2 * np.pi * (x + s)))))
+    assert errs[1] < errs[0] / 2 ** degree

@@ -16,6 +16,7 @@ import scipy.sparse as sp
 
 from .linsolve import LinearSolver
 from .model import Evaluation, Model
+from .spline import periodic_shift
 
 
 class SolverFailure(RuntimeError):
@@ -444,8 +445,10 @@ class Stepper:
         return f"U = {self.U:.5g} µm, V = {self.model.normal_disp(self.q):.5g} µm, p = {self.p:.4g} MPa"
 
     # ------------------------------------------------------------ one step
-    def _attempt(self, q_pred, U, p, v_fixed):
+    def _attempt(self, q_pred, U, p, v_fixed, multipliers=None):
         cs = self.cs.copy()
+        if multipliers is not None:  # the predictor brings its own multiplier estimates
+            cs.lam_bar[:], cs.t_bar[:] = multipliers
         s = self.cfg.solver
         if s.contact_solver == "semismooth":
             if self._ssn is None or self._ssn.newton is not self.newton:
@@ -498,10 +501,30 @@ class Stepper:
         u[d0 + 1 : d0 + m.master.n_dofs : 2] += dV
         return m.reduce(u)
 
+    def _transported(self, dU):
+        """The sliding predictor of theory §7.6 eq. 7.3: the last state carried along by dU.
+
+        In steady sliding over a fixed slave the deformed master is stationary while its
+        material moves through it, u_{U+ΔU}(X) = u_U(X + ΔU e_x) + ΔU e_x, and the contact
+        pressure and shear stay where they are in the slave's frame: the master's field
+        and its nodal multipliers are shifted by ΔU along ξ, the slave's stay.
+        """
+        m = self.model
+        mm = m.master.mesh
+        S = periodic_shift(mm.bx, dU / self.W)
+        u = m.expand(self.q, self.U)
+        d0, nd = m.master.dof0, m.master.n_dofs
+        um = np.einsum("ik,jkc->jic", S, u[d0 : d0 + nd].reshape(mm.n_eta, mm.n_xi, 2))
+        um[..., 0] += dU
+        u[d0 : d0 + nd] = um.ravel()
+        return m.reduce(u), (np.maximum(S @ self.cs.lam_bar, 0.0), S @ self.cs.t_bar)
+
     def advance(self, U, p, sliding, v_fixed=None):
         """One step to (U, p); returns the outcome, state committed only on success."""
         dU, dp = U - self.U, p - self.p
         preds = []
+        if sliding and dU != 0 and v_fixed is None:
+            preds.append(self._transported(dU))
         if v_fixed is not None:
             q = self._rigid_shift(dV=v_fixed - self.model.normal_disp(self.q))
             q[self.model.v_dof] = v_fixed
@@ -521,8 +544,9 @@ class Stepper:
                                     self.q, self.v, self.a)
         self.newton.inertia = self._inertia
         try:
-            for q_pred in preds:
-                out, cs = self._attempt(q_pred, U, p, v_fixed is not None)
+            for pred in preds:
+                q_pred, mult = pred if isinstance(pred, tuple) else (pred, None)
+                out, cs = self._attempt(q_pred, U, p, v_fixed is not None, mult)
                 if out.converged:
                     q_old = self.q
                     self._commit(out, cs, U, p, sliding)

@@ -71,6 +71,27 @@ class Basis1D:
         return cols % self.n_elements if self.periodic else cols
 
 
+def periodic_shift(basis: Basis1D, s: float) -> np.ndarray:
+    """Matrix S (n × n) with Σ_i (S c)_i N_i(x) ≈ Σ_i c_i N_i(x + s) on a periodic basis.
+
+    The L2 projection of the shifted spline onto the basis (theory §7.6 eq. 7.3): exact
+    when s is a multiple of the element size, accurate to O(h^{p+1}) otherwise.
+    """
+    if not basis.periodic:
+        raise ValueError("periodic_shift needs a periodic basis")
+    n = basis.n_functions
+    x, w, e = gauss_points(basis.n_elements, basis.degree + 1)
+    rows = np.arange(len(x))[:, None]
+    A = np.zeros((len(x), n))
+    N, idx = basis.eval(x, 0, e)
+    np.add.at(A, (rows, idx), N)
+    B = np.zeros((len(x), n))
+    Ns, idxs = basis.eval((x + s) % 1.0)
+    np.add.at(B, (rows, idxs), Ns)
+    Aw = A.T * w
+    return np.linalg.solve(Aw @ A, Aw @ B)
+
+
 def gauss_points(n_elements: int, n_points: int):
     """Gauss–Legendre rule on each element of a uniform partition of [0, 1].
 
