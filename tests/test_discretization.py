@@ -79,10 +79,8 @@ def test_periodic_shift_is_exact_for_whole_elements_and_high_order_otherwise(deg
     errs = []
     for m in (16, 32):
         bm = Basis1D(degree, m, True)
-        x, _, e = gauss_points(m, degree + 1)
-        N, idx = bm.eval(x, 0, e)
-        A = np.zeros((len(x), m))
-        np.add.at(A, (np.arange(len(x))[:, None], idx), N)
+        x, _, _ = gauss_points(m, degree + 1)
+        A = bm.dense(x)
         f = np.sin(2 * np.pi * x)
         coef = np.linalg.lstsq(A, f, rcond=None)[0]
         s = 0.37 / m

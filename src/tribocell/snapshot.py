@@ -61,13 +61,6 @@ def view_of(ds) -> CellView:
     return cell_view(Config.model_validate(tomllib.loads(ds.attrs["config"])))
 
 
-def _dense(basis, x, nu):
-    vals, idx = basis.eval(x, nu)
-    out = np.zeros((len(x), basis.n_functions))
-    np.add.at(out, (np.repeat(np.arange(len(x)), idx.shape[1]), idx.ravel()), vals.ravel())
-    return out
-
-
 def grid_params(view: CellView, body: str, samples=SAMPLES_PER_ELEMENT):
     """(ξ, η) sample values of a body's picture grid (element edges included)."""
     bx, by = view.bases[body]
@@ -90,8 +83,8 @@ def body_fields(view: CellView, body: str, u_full: np.ndarray, xi=None, eta=None
     n_xi, n_eta = bx.n_functions, by.n_functions
     d0 = view.dof0[body]
     U = np.asarray(u_full, float)[d0 : d0 + 2 * n_xi * n_eta].reshape(n_eta, n_xi, 2)
-    Bx, dBx = _dense(bx, xi, 0), _dense(bx, xi, 1)
-    By, dBy = _dense(by, eta, 0), _dense(by, eta, 1)
+    Bx, dBx = bx.dense(xi), bx.dense(xi, 1)
+    By, dBy = by.dense(eta), by.dense(eta, 1)
     u = np.einsum("ej,jic,xi->exc", By, U, Bx)
     du_dxi = np.einsum("ej,jic,xi->exc", By, U, dBx)
     du_deta = np.einsum("ej,jic,xi->exc", dBy, U, Bx)
@@ -246,7 +239,7 @@ def displacement_at(view: CellView, body: str, u_full: np.ndarray, xi, eta) -> n
     d0 = view.dof0[body]
     U = np.asarray(u_full, float)[d0 : d0 + 2 * bx.n_functions * by.n_functions]
     U = U.reshape(by.n_functions, bx.n_functions, 2)
-    Bx, By = _dense(bx, np.asarray(xi, float), 0), _dense(by, np.asarray(eta, float), 0)
+    Bx, By = bx.dense(np.asarray(xi, float)), by.dense(np.asarray(eta, float))
     return np.einsum("pj,jic,pi->pc", By, U, Bx)
 
 

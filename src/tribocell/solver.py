@@ -524,18 +524,18 @@ class Stepper:
         dU, dp = U - self.U, p - self.p
         preds = []
         if sliding and dU != 0 and v_fixed is None:
-            preds.append(self._transported(dU))
+            preds.append(self._transported(dU))  # (q, multipliers); the rest keep the last ones
         if v_fixed is not None:
             q = self._rigid_shift(dV=v_fixed - self.model.normal_disp(self.q))
             q[self.model.v_dof] = v_fixed
-            preds.append(q)
+            preds.append((q, None))
         else:
             key = dU if sliding else dp
             if self._prev is not None and self._prev[2] == sliding and self._prev[1] != 0:
-                preds.append(self.q + (self.q - self._prev[0]) * (key / self._prev[1]))
-            preds.append(self.q.copy())  # only the top moves: right while the interface sticks
+                preds.append((self.q + (self.q - self._prev[0]) * (key / self._prev[1]), None))
+            preds.append((self.q.copy(), None))  # only the top moves: right while the interface sticks
             if sliding:
-                preds.append(self._rigid_shift(dU=dU))  # right once it slips
+                preds.append((self._rigid_shift(dU=dU), None))  # right once it slips
         out = None
         self._inertia = None
         if self.dynamic and sliding and dU != 0:
@@ -544,8 +544,7 @@ class Stepper:
                                     self.q, self.v, self.a)
         self.newton.inertia = self._inertia
         try:
-            for pred in preds:
-                q_pred, mult = pred if isinstance(pred, tuple) else (pred, None)
+            for q_pred, mult in preds:
                 out, cs = self._attempt(q_pred, U, p, v_fixed is not None, mult)
                 if out.converged:
                     q_old = self.q

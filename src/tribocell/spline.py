@@ -66,6 +66,13 @@ class Basis1D:
         vals = np.take_along_axis(full, cols, axis=1)
         return vals, self._indices(e)
 
+    def dense(self, x, nu: int = 0) -> np.ndarray:
+        """Matrix (len(x), n_functions) of the basis functions (or nu-th derivatives) at x."""
+        vals, idx = self.eval(x, nu)
+        out = np.zeros((len(vals), self.n_functions))
+        np.add.at(out, (np.arange(len(vals))[:, None], idx), vals)
+        return out
+
     def _indices(self, e):
         cols = np.asarray(e)[:, None] + np.arange(self.degree + 1)[None, :]
         return cols % self.n_elements if self.periodic else cols
@@ -79,15 +86,8 @@ def periodic_shift(basis: Basis1D, s: float) -> np.ndarray:
     """
     if not basis.periodic:
         raise ValueError("periodic_shift needs a periodic basis")
-    n = basis.n_functions
-    x, w, e = gauss_points(basis.n_elements, basis.degree + 1)
-    rows = np.arange(len(x))[:, None]
-    A = np.zeros((len(x), n))
-    N, idx = basis.eval(x, 0, e)
-    np.add.at(A, (rows, idx), N)
-    B = np.zeros((len(x), n))
-    Ns, idxs = basis.eval((x + s) % 1.0)
-    np.add.at(B, (rows, idxs), Ns)
+    x, w, _ = gauss_points(basis.n_elements, basis.degree + 1)
+    A, B = basis.dense(x), basis.dense((x + s) % 1.0)
     Aw = A.T * w
     return np.linalg.solve(Aw @ A, Aw @ B)
 
