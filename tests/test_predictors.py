@@ -32,3 +32,27 @@ def test_transported_predictor_is_close_to_the_next_steady_state():
     # and the carried-along multipliers are where the contact pressure is now
     lam = st.cs.lam_bar
     assert np.max(np.abs(lam_t - lam)) < 0.01 * np.max(lam)
+
+
+def test_correction_limit_changes_the_path_not_the_solution():
+    """Limiting the Newton corrections (theory eq. 7.1b) leaves every converged step as it is.
+
+    With a limit of 2 % of an element almost every first update of a sliding step is
+    shortened (counted), yet the friction signal at the same slides agrees with the
+    unlimited solver to the solver tolerance.
+    """
+    from tribocell.simulate import simulate
+
+    base = cell(GENTLE, loading__passes=0.5, solver__max_correction=0.0)
+    free = simulate(base)
+    tight = simulate(cell(GENTLE, loading__passes=0.5, solver__max_correction=0.02))
+    assert free.converged and tight.converged
+    assert tight.timings.get("n_limited", 0) >= 4
+    assert "n_limited" not in free.timings
+    U_f, U_t = free.steps["slide"], tight.steps["slide"]
+    common = np.intersect1d(np.round(U_f, 12), np.round(U_t, 12))
+    assert len(common) >= 4
+    i_f = np.searchsorted(np.round(U_f, 12), common)
+    i_t = np.searchsorted(np.round(U_t, 12), common)
+    np.testing.assert_allclose(tight.steps["mfc"][i_t], free.steps["mfc"][i_f], atol=1e-6)
+    np.testing.assert_allclose(tight.steps["normal_disp"][i_t], free.steps["normal_disp"][i_f], rtol=1e-6)

@@ -198,6 +198,9 @@ class Solver(_Model):
     aug_tol: Positive = 1e-4  # relative change of the multipliers
     max_augmentations: Count = 30
     min_step: Annotated[float, Field(gt=0, lt=1)] = 1e-4  # fraction of the base step
+    #: in a sliding step no Newton correction moves a control point by more than this
+    #: fraction of the master's smallest element size (theory eq. 7.1b); 0 switches it off
+    max_correction: Annotated[float, Field(ge=0)] = 0.25
     contact_points: Annotated[int, Field(ge=1, le=12)] = 4  # Gauss points per element
     store_fields: bool = False  # keep the displacement field of the steps (snapshots, VTK)
     snapshot_every: Count = 1  # with store_fields: every k-th step goes to result.nc (and the last)

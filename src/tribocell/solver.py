@@ -109,6 +109,8 @@ class Newton:
     stall_residual: float = 1e-3
     timings: dict = field(default_factory=lambda: {"solve": 0.0})
     inertia: Inertia | None = None  # set by the stepper for a dynamic step
+    #: µm, the largest nodal Newton correction (None: unlimited); set per step by the stepper
+    max_correction: float | None = None
 
     def _eval(self, q, U, p, cs, want_matrix=True):
         try:
@@ -130,6 +132,20 @@ class Newton:
         if ev.K is not None:
             ev.K.data[self.model.v_slots] = 0.0
             ev.K.data[self.model.diag_slots[k]] = 1.0
+
+    def _limit(self, dq):
+        """Scale a correction down to :attr:`max_correction` (in place; theory §7.1, eq. 7.1b).
+
+        Near the slave's peaks the tangent of a predicted state can be nearly singular
+        in one surface node's tangential motion; its Newton correction is then many
+        elements long and inverts elements, where a short step along it converges.
+        """
+        if self.max_correction is None:
+            return
+        s = float(np.max(np.abs(dq)))
+        if s > self.max_correction:
+            dq *= self.max_correction / s
+            self.timings["n_limited"] = self.timings.get("n_limited", 0) + 1
 
     def linear_solve(self, linear, A, b):
         """A solve of ``linear``, timed and counted in :attr:`timings`."""
@@ -167,6 +183,7 @@ class Newton:
             dq = -self.linear_solve(self.linear, ev.K, ev.R)
             if not np.all(np.isfinite(dq)):
                 return NewtonOutcome(q, ev, it, res, False, "singular tangent (NaN in the Newton update)")
+            self._limit(dq)
             alpha, reason = 1.0, ""
             zeta_keep = cs.zeta.copy()
             best = None  # (residual, alpha, evaluation, zeta) of the best admissible trial
@@ -421,6 +438,12 @@ class Stepper:
     def model(self) -> Model:
         return self.newton.model
 
+    @property
+    def _h_min(self) -> float:
+        """µm, the master's smallest reference element size (width or height)."""
+        mm = self.model.master.mesh
+        return min(mm.map.width / mm.bx.n_elements, mm.map.height / mm.by.n_elements)
+
     def switch_model(self, model: Model):
         """Continue on another discretization of the same cell (e.g. traction top)."""
         u = self.model.expand(self.q, self.U)
@@ -523,7 +546,8 @@ class Stepper:
         """One step to (U, p); returns the outcome, state committed only on success."""
         dU, dp = U - self.U, p - self.p
         preds = []
-        if sliding and dU != 0 and v_fixed is None:
+        transported = sliding and dU != 0 and v_fixed is None
+        if transported:
             preds.append(self._transported(dU))  # (q, multipliers); the rest keep the last ones
         if v_fixed is not None:
             q = self._rigid_shift(dV=v_fixed - self.model.normal_disp(self.q))
@@ -543,8 +567,11 @@ class Stepper:
             self._inertia = Inertia(self._mass, m.indices, m.indptr, abs(dU) / self.velocity,
                                     self.q, self.v, self.a)
         self.newton.inertia = self._inertia
+        lim = self.cfg.solver.max_correction * self._h_min
         try:
-            for q_pred, mult in preds:
+            for k, (q_pred, mult) in enumerate(preds):
+                # the transported predictor is near the solution: its corrections are limited
+                self.newton.max_correction = lim if k == 0 and transported and lim > 0 else None
                 out, cs = self._attempt(q_pred, U, p, v_fixed is not None, mult)
                 if out.converged:
                     q_old = self.q
