@@ -159,8 +159,10 @@ def test_snapshot_figure_at_max_and_min_mfc(ds, tmp_path):
     img = imread(path)
     assert img.shape[0] > 600 and img.shape[1] > 600  # two panels
     assert img[..., :3].std() > 0.05  # not blank
-    assert steps_at(ds, [0.25, 0.5]) == [int(np.flatnonzero(np.isclose(ds["t_over_T"].values, t)
-                                                            & ds["sliding"].values)[0]) for t in (0.25, 0.5)]
+    # every step is stored here: the nearest sliding step by brute force
+    t_all, sliding = ds["t_over_T"].values, ds["sliding"].values
+    expect = [int(np.flatnonzero(sliding)[np.argmin(np.abs(t_all[sliding] - t))]) for t in (0.25, 0.5)]
+    assert steps_at(ds, [0.25, 0.5]) == expect
 
 
 def test_animation_gif(ds, tmp_path):
