@@ -199,7 +199,8 @@ class Solver(_Model):
     max_augmentations: Count = 30
     min_step: Annotated[float, Field(gt=0, lt=1)] = 1e-4  # fraction of the base step
     #: in a sliding step no Newton correction moves a control point by more than this
-    #: fraction of the master's smallest element size (theory eq. 7.1b); 0 switches it off
+    #: fraction of the master's smallest element size, nor by more than half the step's
+    #: slide (theory eq. 7.1b); 0 switches the limit off
     max_correction: Annotated[float, Field(ge=0)] = 0.25
     contact_points: Annotated[int, Field(ge=1, le=12)] = 4  # Gauss points per element
     store_fields: bool = False  # keep the displacement field of the steps (snapshots, VTK)

@@ -567,7 +567,8 @@ class Stepper:
             self._inertia = Inertia(self._mass, m.indices, m.indptr, abs(dU) / self.velocity,
                                     self.q, self.v, self.a)
         self.newton.inertia = self._inertia
-        lim = self.cfg.solver.max_correction * self._h_min
+        # eq. 7.1b: a quarter element, and never more than half the slide of the step
+        lim = min(self.cfg.solver.max_correction * self._h_min, 0.5 * abs(dU))
         try:
             for k, (q_pred, mult) in enumerate(preds):
                 # the transported predictor is near the solution: its corrections are limited
