@@ -68,18 +68,19 @@ def alpha_scan(steps_per_pass: int, n: int = 7) -> None:
     import numpy as np
 
     print(f"### AFC and P2P at α = k/36 (unilateral, master [8, 16], 2 passes, {steps_per_pass} steps/pass)\n")
-    print("| α | P2P-MFC | AFC | status |")
-    print("|---|---|---|---|")
+    print("| α | P2P-MFC (refined, eq. 8.2) | P2P of the samples | AFC | status |")
+    print("|---|---|---|---|---|")
     rows = []
     for k in range(n):
         alpha = k / 36
         s, _, r = run({"master.elements": [8, 16], "loading.passes": 2.0, "loading.steps_per_pass": steps_per_pass,
                        "master.particle": {**BASE["master.particle"], "alpha": alpha}})
-        rows.append((s["p2p"], s["afc"]))
-        print(f"| {alpha:.4f} | {s['p2p']:.6f} | {s['afc']:.6f} | {r.status} |", flush=True)
-    p2p, afc = np.array(rows).T
-    print(f"\nmax |Δ²P2P| = {np.abs(np.diff(p2p, 2)).max():.2e} (max |ΔP2P| = {np.abs(np.diff(p2p)).max():.2e}), "
-          f"max |Δ²AFC| = {np.abs(np.diff(afc, 2)).max():.2e} (max |ΔAFC| = {np.abs(np.diff(afc)).max():.2e})\n")
+        rows.append((s["p2p"], s["p2p_samples"], s["afc"]))
+        print(f"| {alpha:.4f} | {s['p2p']:.6f} | {s['p2p_samples']:.6f} | {s['afc']:.6f} | {r.status} |", flush=True)
+    p2p, raw, afc = np.array(rows).T
+    for name, v in (("P2P (refined)", p2p), ("P2P (samples)", raw), ("AFC", afc)):
+        print(f"\nmax |Δ {name}| = {np.abs(np.diff(v)).max():.2e}, max |Δ² {name}| = {np.abs(np.diff(v, 2)).max():.2e}")
+    print()
 
 
 def main(argv=None) -> int:

@@ -81,3 +81,38 @@ def test_empty_and_single():
 def test_window_is_nonempty_for_any_passes(passes):
     t = np.linspace(0, passes, 65)
     assert steady_mask(t, np.ones_like(t, bool), passes).sum() >= 2
+
+
+@pytest.mark.parametrize("phase", [0.0, 0.013, 0.031, 0.047])
+def test_refined_p2p_of_a_coarsely_sampled_sine(phase):
+    """16 samples per period miss the peaks of a sine by up to 2 % of 2a; the parabola
+    through the extreme sample and its neighbours recovers 2a to O(h⁴) (closed form)."""
+    a = 0.05
+    t = np.arange(1.0, 3.0 + 1e-12, 1 / 16) + phase
+    f = 0.1 + a * np.sin(2 * np.pi * t)
+    mask = np.ones_like(t, bool)
+    raw, refined = p2p(f, mask), p2p(f, mask, t)
+    assert raw <= refined <= 2 * a + 1e-12
+    assert 2 * a - refined < 1e-3 * 2 * a
+    if phase:  # no sample on a peak: the samples alone are off by O(h²)
+        assert 2 * a - refined < 0.05 * (2 * a - raw)
+
+
+def test_refined_p2p_on_uneven_steps():
+    """Cut-back steps make the spacing uneven; the refinement stays within the samples'
+    bracket and converges like the uniform case."""
+    rng = np.random.default_rng(3)
+    t = np.sort(1.0 + 2.0 * rng.random(40))
+    f = 0.2 + 0.03 * np.cos(2 * np.pi * t)
+    mask = np.ones_like(t, bool)
+    err_raw = 0.06 - p2p(f, mask)
+    err_ref = 0.06 - p2p(f, mask, t)
+    assert -1e-12 <= err_ref < 0.2 * err_raw
+
+
+def test_refined_p2p_keeps_edge_and_flat_extremes():
+    t = np.linspace(1.0, 2.0, 11)
+    ramp = 0.1 + 0.01 * t  # extremes at the ends of the window: nothing to refine
+    assert p2p(ramp, np.ones_like(t, bool), t) == pytest.approx(p2p(ramp, np.ones_like(t, bool)), abs=0)
+    flat = np.full_like(t, 0.3)
+    assert p2p(flat, np.ones_like(t, bool), t) == 0.0

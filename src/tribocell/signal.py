@@ -46,21 +46,60 @@ def afc(t_over_T, mfc, mask) -> float:
     return float(np.sum(0.5 * (f[1:] + f[:-1]) * np.diff(t)) / span)
 
 
-def p2p(mfc, mask) -> float:
-    """Peak-to-peak MFC, max − min over ``mask``; NaN when no step is masked."""
-    f = np.asarray(mfc, dtype=float)[np.asarray(mask, dtype=bool)]
-    return float(f.max() - f.min()) if f.size else math.nan
+def p2p(mfc, mask, t_over_T=None) -> float:
+    """Peak-to-peak MFC, max − min over ``mask``; NaN when no step is masked.
+
+    Without ``t_over_T`` it is the max − min of the samples. With it, each extreme is
+    refined by the vertex of the parabola through the extreme sample and its two
+    neighbours in the masked sequence (:func:`peak_value`): a smooth signal sampled at
+    spacing h has its peaks missed by O(h²) in the samples, by O(h³) after refinement,
+    so the P2P no longer jitters with where the steps happen to fall.
+    """
+    m = np.asarray(mask, dtype=bool)
+    f = np.asarray(mfc, dtype=float)[m]
+    if not f.size:
+        return math.nan
+    if t_over_T is None:
+        return float(f.max() - f.min())
+    t = np.asarray(t_over_T, dtype=float)[m]
+    return peak_value(t, f, int(np.argmax(f))) + peak_value(t, -f, int(np.argmax(-f)))
+
+
+def peak_value(t, f, i: int) -> float:
+    """The maximum of ``f`` near its sample ``i``, from the parabola through i − 1, i, i + 1.
+
+    The sample itself where ``i`` is at either end, the parabola is not concave, or
+    its vertex falls outside [t_{i−1}, t_{i+1}].
+    """
+    if i == 0 or i == len(f) - 1:
+        return float(f[i])
+    (t0, t1, t2), (f0, f1, f2) = t[i - 1 : i + 2], f[i - 1 : i + 2]
+    if not (t0 < t1 < t2):
+        return float(f[i])
+    d01, d12 = (f1 - f0) / (t1 - t0), (f2 - f1) / (t2 - t1)
+    c = (d12 - d01) / (t2 - t0)  # second divided difference: half the curvature
+    if not c < 0:
+        return float(f1)
+    tv = 0.5 * (t0 + t1) - d01 / (2.0 * c)
+    if not t0 <= tv <= t2:
+        return float(f1)
+    return float(max(f1, f0 + d01 * (tv - t0) + c * (tv - t0) * (tv - t1)))
 
 
 def summarize(result) -> dict:
-    """``{"afc", "p2p", "n_steady", "steady_from"}`` of a :class:`~tribocell.result.Result`."""
+    """``{"afc", "p2p", "p2p_samples", "n_steady", "steady_from"}`` of a :class:`~tribocell.result.Result`.
+
+    ``p2p`` refines the extremes between the steps (:func:`p2p` with the times),
+    ``p2p_samples`` is the plain max − min of the steady steps.
+    """
     passes = result.config.loading.passes
     t = result.steps["t_over_T"]
     mfc = result.steps["mfc"]
     mask = steady_mask(t, result.sliding, passes)
     return {
         "afc": afc(t, mfc, mask),
-        "p2p": p2p(mfc, mask),
+        "p2p": p2p(mfc, mask, t),
+        "p2p_samples": p2p(mfc, mask),
         "n_steady": int(mask.sum()),
         "steady_from": steady_start(passes),
     }

@@ -24,7 +24,7 @@ RESULT_FILE = "result.nc"
 SUMMARY_FILE = "summary.json"
 PLOT_FILE = "mfc.png"
 SUMMARY_KEYS = ("afc", "p2p", "converged", "n_steps", "newton_iterations", "wall_seconds", "status",
-                "regularized_steps")
+                "regularized_steps", "p2p_samples")
 
 
 def result_to_dataset(result: Result) -> xr.Dataset:
@@ -61,6 +61,7 @@ def result_to_dataset(result: Result) -> xr.Dataset:
         "status": result.status,
         "afc": summary["afc"],
         "p2p": summary["p2p"],
+        "p2p_samples": summary["p2p_samples"],
         "wall_seconds": float(result.wall_seconds),
     }
     for k, v in result.timings.items():  # seconds, and counts (n_solves, n_evaluations)
@@ -114,6 +115,8 @@ def summary_dict(result: Result) -> dict:
         "status": result.status,
         # steps solved with inertia regularization (dynamics.density or the fallback)
         "regularized_steps": int(np.sum(result.steps.get("regularized", 0))),
+        # max − min of the steady steps themselves (p2p refines the extremes between steps)
+        "p2p_samples": _finite_or_none(s["p2p_samples"]),
     }
 
 
