@@ -4,7 +4,8 @@ The default cell is unilateral and homogeneous: after the stick-to-slip transien
 (U ≲ 0.35 W) its MFC is steady, constant up to discretization noise. So each case
 slides only to U = 0.6 W (``--passes``) and reports the mean and the max − min of the
 MFC over the sliding steps with 0.4 ≤ U/W ≤ 0.6 (``--window``), which is what a full
-3-pass run (~90 min here) would give as AFC, at a fraction of the cost.
+3-pass run (64 min here at commit 9ddaa96, docs/verification.md §4) would give as
+AFC, at a fraction of the cost.
 
 A case is a list of ``--set``-style overrides of the default cell, given as one
 argument with the overrides separated by spaces (no spaces inside a value). Each row

@@ -136,9 +136,10 @@ class Newton:
     def _limit(self, dq):
         """Scale a correction down to :attr:`max_correction` (in place; theory §7.1, eq. 7.1b).
 
-        Near the slave's peaks the tangent of a predicted state can be nearly singular
-        in one surface node's tangential motion; its Newton correction is then many
-        elements long and inverts elements, where a short step along it converges.
+        In full slip the tangent is nearly singular in the mode that moves the master's
+        material along its own deformed shape; from the transported predictor the Newton
+        correction is then many elements long along it and inverts elements, where
+        short steps converge.
         """
         if self.max_correction is None:
             return
