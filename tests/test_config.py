@@ -92,6 +92,7 @@ def test_particle_radius_fixed_when_cell_changes_unless_vf_given():
         ("solver.degree=5", "solver.degree", "less than or equal to 4"),
         ("solver.newton_tol=0.1", "solver.newton_tol", "less than or equal to 0.01"),
         ("solver.max_correction=-0.5", "solver.max_correction", "greater than or equal to 0"),
+        ("solver.damping=-1", "solver.damping", "greater than or equal to 0"),
         ("dynamics.density=0", "dynamics.density", "greater than 0"),
         ("cell.width=nan", "cell.width", "finite"),
         ("cell.foo=1", "cell.foo", "unknown config key"),

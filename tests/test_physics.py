@@ -91,9 +91,11 @@ def test_penalty_change_leaves_afc_unchanged(gentle):
     assert summarize(other)["afc"] == pytest.approx(summarize(gentle)["afc"], rel=1e-5)
 
 
-def test_newton_converges_quadratically():
+@pytest.mark.parametrize("damping", [None, 1.0])
+def test_newton_converges_quadratically(damping):
     """A sliding step solved to round-off: the order estimated from the last three
-    residuals above round-off is about 2 (or better)."""
+    residuals above round-off is about 2 (or better), also with the Levenberg–Marquardt
+    shift of the sliding steps (theory eq. 7.1c), which vanishes with the residual."""
     from tribocell.model import Model
     from tribocell.solver import Stepper
 
@@ -102,6 +104,7 @@ def test_newton_converges_quadratically():
     st.approach()
     st.ramp(cfg.loading.ramp_steps)
     st.newton.tol = 1e-13
+    st.newton.damping = None if damping is None else damping * cfg.loading.pressure
     out = st.newton.solve(st.q.copy(), st.U + 0.002, st.p, st.cs.copy())
     r = [x for x in out.residuals if x > 1e-13]  # round-off floor ≈ 2e-14
     assert len(r) >= 3, out.residuals

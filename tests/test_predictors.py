@@ -56,3 +56,26 @@ def test_correction_limit_changes_the_path_not_the_solution():
     i_t = np.searchsorted(np.round(U_t, 12), common)
     np.testing.assert_allclose(tight.steps["mfc"][i_t], free.steps["mfc"][i_f], atol=1e-6)
     np.testing.assert_allclose(tight.steps["normal_disp"][i_t], free.steps["normal_disp"][i_f], rtol=1e-6)
+
+
+def test_levenberg_marquardt_shift_changes_the_path_not_the_solution():
+    """The shift τ = c p̄ r of the sliding steps (theory eq. 7.1c) vanishes at the solution.
+
+    A strong shift (c = 30) changes how Newton gets there (other iteration counts), not
+    where: the friction signal at the same slides agrees with plain Newton to the solver
+    tolerance.
+    """
+    from tribocell.simulate import simulate
+
+    plain = simulate(cell(GENTLE, loading__passes=0.5, solver__damping=0.0))
+    shifted = simulate(cell(GENTLE, loading__passes=0.5, solver__damping=30.0))
+    assert plain.converged and shifted.converged
+    U_p, U_s = np.round(plain.steps["slide"], 12), np.round(shifted.steps["slide"], 12)
+    common = np.intersect1d(U_p[plain.sliding], U_s[shifted.sliding])
+    assert len(common) >= 4
+    i_p, i_s = np.searchsorted(U_p, common), np.searchsorted(U_s, common)
+    its_p = plain.steps["newton_iterations"][i_p]
+    its_s = shifted.steps["newton_iterations"][i_s]
+    assert np.any(its_p != its_s)  # the shift acted on the iterations
+    np.testing.assert_allclose(shifted.steps["mfc"][i_s], plain.steps["mfc"][i_p], atol=1e-6)
+    np.testing.assert_allclose(shifted.steps["normal_disp"][i_s], plain.steps["normal_disp"][i_p], rtol=1e-6)

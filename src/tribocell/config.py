@@ -198,10 +198,13 @@ class Solver(_Model):
     aug_tol: Positive = 1e-4  # relative change of the multipliers
     max_augmentations: Count = 30
     min_step: Annotated[float, Field(gt=0, lt=1)] = 1e-4  # fraction of the base step
-    #: in a sliding step no Newton correction moves a control point by more than this
-    #: fraction of the master's smallest element size, nor by more than half the step's
-    #: slide (theory eq. 7.1b); 0 switches the limit off
+    #: in a sliding step no Newton correction from the transported predictor moves a
+    #: control point by more than this fraction of the master's smallest element size,
+    #: nor by more than half the step's slide (theory eq. 7.1b); 0 switches it off
     max_correction: Annotated[float, Field(ge=0)] = 0.25
+    #: > 0: in a sliding step Newton solves (K + τ I) Δq = −R with τ = damping · p̄ · r,
+    #: r the relative residual (Levenberg–Marquardt, theory eq. 7.1c); 0 (default): off
+    damping: Annotated[float, Field(ge=0)] = 0.0
     contact_points: Annotated[int, Field(ge=1, le=12)] = 4  # Gauss points per element
     store_fields: bool = False  # keep the displacement field of the steps (snapshots, VTK)
     snapshot_every: Count = 1  # with store_fields: every k-th step goes to result.nc (and the last)

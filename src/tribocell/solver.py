@@ -111,6 +111,9 @@ class Newton:
     inertia: Inertia | None = None  # set by the stepper for a dynamic step
     #: µm, the largest nodal Newton correction (None: unlimited); set per step by the stepper
     max_correction: float | None = None
+    #: MPa, Levenberg–Marquardt shift of K per unit relative residual (theory eq. 7.1c);
+    #: None: off; set per step by the stepper
+    damping: float | None = None
 
     def _eval(self, q, U, p, cs, want_matrix=True):
         try:
@@ -148,6 +151,19 @@ class Newton:
             dq *= self.max_correction / s
             self.timings["n_limited"] = self.timings.get("n_limited", 0) + 1
 
+    def _shifted(self, K, r):
+        """K + τ I with τ = damping · r (theory eq. 7.1c), or K itself when off.
+
+        The shift is proportional to the relative residual r, so it vanishes at the
+        solution (the fixed point is unchanged and convergence stays superlinear) but
+        bounds the update along nearly singular modes far from it.
+        """
+        if not self.damping:
+            return K
+        A = K.copy()
+        A.data[self.model.diag_slots] += self.damping * r
+        return A
+
     def linear_solve(self, linear, A, b):
         """A solve of ``linear``, timed and counted in :attr:`timings`."""
         t0 = time.perf_counter()
@@ -176,12 +192,13 @@ class Newton:
             if res[-1] <= self.tol:
                 cs.frozen = None
                 return NewtonOutcome(q, ev, it - 1, res, True)
-            if cs.frozen is None and len(res) >= 4 and res[-1] > 0.25 * res[-3]:
+            if cs.frozen is None and self.damping is None and len(res) >= 4 and res[-1] > 0.25 * res[-3]:
                 # no progress over two iterations: Newton cycles between contact
-                # states; hold them fixed so that it converges (theory §7.2)
+                # states; hold them fixed so that it converges (theory §7.2). Not with
+                # the shift of eq. 7.1c, whose first iterations are slower by design
                 c = ev.contact
                 cs.frozen = (c.active.copy(), c.stick.copy(), np.sign(c.t))
-            dq = -self.linear_solve(self.linear, ev.K, ev.R)
+            dq = -self.linear_solve(self.linear, self._shifted(ev.K, res[-1]), ev.R)
             if not np.all(np.isfinite(dq)):
                 return NewtonOutcome(q, ev, it, res, False, "singular tangent (NaN in the Newton update)")
             self._limit(dq)
@@ -570,6 +587,9 @@ class Stepper:
         self.newton.inertia = self._inertia
         # eq. 7.1b: a quarter element, and never more than half the slide of the step
         lim = min(self.cfg.solver.max_correction * self._h_min, 0.5 * abs(dU))
+        # eq. 7.1c: the Levenberg–Marquardt shift in sliding steps, τ = c p̄ r
+        c = self.cfg.solver.damping
+        self.newton.damping = c * self.p_bar if sliding and c > 0 else None
         try:
             for k, (q_pred, mult) in enumerate(preds):
                 # the transported predictor is near the solution: its corrections are limited
@@ -582,6 +602,7 @@ class Stepper:
                     return out
         finally:
             self.newton.inertia = None
+            self.newton.damping = None
             self._inertia = None
         return out
 
