@@ -192,7 +192,7 @@ class Newton:
             if res[-1] <= self.tol:
                 cs.frozen = None
                 return NewtonOutcome(q, ev, it - 1, res, True)
-            if cs.frozen is None and self.damping is None and len(res) >= 4 and res[-1] > 0.25 * res[-3]:
+            if cs.frozen is None and not self.damping and len(res) >= 4 and res[-1] > 0.25 * res[-3]:
                 # no progress over two iterations: Newton cycles between contact
                 # states; hold them fixed so that it converges (theory §7.2). Not with
                 # the shift of eq. 7.1c, whose first iterations are slower by design
