@@ -110,3 +110,37 @@ def test_newton_converges_quadratically(damping):
     assert len(r) >= 3, out.residuals
     order = np.log(r[-1] / r[-2]) / np.log(r[-2] / r[-3])
     assert order > 1.7, out.residuals
+
+
+def test_converged_newton_solves_satisfy_the_free_contact_states():
+    """A Newton solve that held its contact states (theory §7.2) counts as converged only
+    if the residual with the states the solution itself gives is below the tolerance.
+
+    Through the approach and pressure ramp of the gentle cell, where states are held
+    often, every converged solve is re-evaluated with free states at its solution.
+    """
+    from tribocell.model import Model
+    from tribocell.solver import Newton, Stepper
+
+    cfg = cell(GENTLE).resolve()
+    st = Stepper(Model(cfg), cfg)
+    checked = []
+    solve = Newton.solve
+
+    def checking(self, q0, U, p, cs, v_fixed=False):
+        out = solve(self, q0, U, p, cs, v_fixed)
+        if out.converged:
+            assert cs.frozen is None
+            _, r = self._evaluate(out.q, U, p, cs.copy(), v_fixed)
+            checked.append(r / self.tol)
+        return out
+
+    Newton.solve = checking
+    try:
+        st.approach()
+        st.ramp(cfg.loading.ramp_steps)
+    finally:
+        Newton.solve = solve
+    assert len(checked) >= 10
+    assert max(checked) <= 1.0, max(checked)
+    assert st.newton.timings.get("n_released", 0) >= 5  # states were held on the way

@@ -178,6 +178,25 @@ class Newton:
         self._fix(ev, v_fixed)
         return ev, float(np.max(np.abs(ev.R))) / self.force_scale
 
+    def _release(self, q, ev, U, p, cs, v_fixed, res):
+        """Check a solution reached with held contact states against the free ones (theory §7.2).
+
+        Held states make Newton converge, but to the solution of *those* states; it is
+        the step's solution only if the free states at that point agree, i.e. its
+        residual stays below the tolerance once they are released. If not, Newton goes
+        on from there with free states (the re-evaluated residual is appended to ``res``).
+        Returns the free evaluation and its relative residual.
+        """
+        if cs.frozen is None:
+            return ev, res[-1]
+        cs.frozen = None
+        ev, r = self._evaluate(q, U, p, cs, v_fixed)
+        self.timings["n_released"] = self.timings.get("n_released", 0) + 1
+        if r > self.tol:
+            self.timings["n_rejected_holds"] = self.timings.get("n_rejected_holds", 0) + 1
+            res.append(r)
+        return ev, r
+
     def solve(self, q0, U, p, cs, v_fixed=False) -> NewtonOutcome:
         q = q0.copy()
         zeta0 = cs.zeta.copy()
@@ -190,12 +209,12 @@ class Newton:
         cs.frozen = None
         for it in range(1, self.max_iter + 1):
             if res[-1] <= self.tol:
-                cs.frozen = None
-                return NewtonOutcome(q, ev, it - 1, res, True)
-            if cs.frozen is None and not self.damping and len(res) >= 4 and res[-1] > 0.25 * res[-3]:
+                ev, r = self._release(q, ev, U, p, cs, v_fixed, res)
+                if r <= self.tol:
+                    return NewtonOutcome(q, ev, it - 1, res, True)
+            if cs.frozen is None and len(res) >= 4 and res[-1] > 0.25 * res[-3]:
                 # no progress over two iterations: Newton cycles between contact
-                # states; hold them fixed so that it converges (theory §7.2). Not with
-                # the shift of eq. 7.1c, whose first iterations are slower by design
+                # states; hold them fixed so that it converges (theory §7.2)
                 c = ev.contact
                 cs.frozen = (c.active.copy(), c.stick.copy(), np.sign(c.t))
             dq = -self.linear_solve(self.linear, self._shifted(ev.K, res[-1]), ev.R)
@@ -228,8 +247,9 @@ class Newton:
             q = q + alpha * dq
             res.append(r)
             if res[-1] <= self.tol:
-                cs.frozen = None
-                return NewtonOutcome(q, ev, it, res, True)
+                ev, r = self._release(q, ev, U, p, cs, v_fixed, res)
+                if r <= self.tol:
+                    return NewtonOutcome(q, ev, it, res, True)
             if it >= self.stall_after and res[-1] > self.stall_residual:
                 # from a good predictor Newton is quadratic within a few iterations; still
                 # far off here means the contact states cycle: a smaller step is cheaper
