@@ -96,7 +96,9 @@ def test_fallback_passes_a_quasi_static_failure_and_marks_its_steps(monkeypatch,
     # regularized from the failure point for fallback_hold passes, then quasi-static again
     assert U[reg].min() >= 0.6 - 1e-9 and U[reg].min() < 0.6 + 1 / cfg.loading.steps_per_pass
     assert U[reg].max() <= 0.6 + 0.25 + 1 / cfg.loading.steps_per_pass + 1e-9
-    assert not reg[U > 0.9].any()
+    idx = np.flatnonzero(reg)
+    assert np.all(np.diff(idx) == 1), reg  # one stretch, from the failure to the hold's end
+    assert idx[-1] < len(reg) - 2 and U[idx[-1] + 1] > 0.85  # then quasi-static to the end
     # flat on flat: the regularized stretch still gives MFC = μ (density far below physical)
     s = summarize(r)
     assert s["afc"] == pytest.approx(cfg.interface.mu, rel=1e-6)

@@ -113,18 +113,20 @@ def test_newton_converges_quadratically(damping):
 
 
 def test_converged_newton_solves_satisfy_the_free_contact_states():
-    """A Newton solve that held its contact states (theory §7.2) counts as converged only
-    if the residual with the states the solution itself gives is below the tolerance.
+    """A Newton solve that held its contact states (theory §7.2) reports itself confirmed
+    only if the residual with the states its solution gives is below the tolerance.
 
     Through the approach and pressure ramp of the gentle cell, where states are held
-    often, every converged solve is re-evaluated with free states at its solution.
+    often, every converged solve is re-evaluated with free states at its solution. The
+    ones it returns as unconfirmed (held solutions the free states rejected, after
+    ``max_newton`` iterations) must be the ones the free states do reject.
     """
     from tribocell.model import Model
     from tribocell.solver import Newton, Stepper
 
     cfg = cell(GENTLE).resolve()
     st = Stepper(Model(cfg), cfg)
-    checked = []
+    confirmed, unconfirmed = [], []
     solve = Newton.solve
 
     def checking(self, q0, U, p, cs, v_fixed=False):
@@ -132,7 +134,7 @@ def test_converged_newton_solves_satisfy_the_free_contact_states():
         if out.converged:
             assert cs.frozen is None
             _, r = self._evaluate(out.q, U, p, cs.copy(), v_fixed)
-            checked.append(r / self.tol)
+            (confirmed if out.consistent else unconfirmed).append(r / self.tol)
         return out
 
     Newton.solve = checking
@@ -141,6 +143,7 @@ def test_converged_newton_solves_satisfy_the_free_contact_states():
         st.ramp(cfg.loading.ramp_steps)
     finally:
         Newton.solve = solve
-    assert len(checked) >= 10
-    assert max(checked) <= 1.0, max(checked)
+    assert len(confirmed) >= 10
+    assert max(confirmed) <= 1.0, max(confirmed)
+    assert all(r > 1.0 for r in unconfirmed)
     assert st.newton.timings.get("n_released", 0) >= 5  # states were held on the way

@@ -1,6 +1,7 @@
 """The transported sliding predictor (theory §7.6 eq. 7.3)."""
 
 import numpy as np
+import pytest
 
 from tests.conftest import GENTLE, cell
 from tribocell.model import Model
@@ -79,3 +80,33 @@ def test_levenberg_marquardt_shift_changes_the_path_not_the_solution():
     assert np.any(its_p != its_s)  # the shift acted on the iterations
     np.testing.assert_allclose(shifted.steps["mfc"][i_s], plain.steps["mfc"][i_p], atol=1e-6)
     np.testing.assert_allclose(shifted.steps["normal_disp"][i_s], plain.steps["normal_disp"][i_p], rtol=1e-6)
+
+
+def test_sliding_steps_are_whole_master_elements_and_return_to_that_grid():
+    """Eq. 7.2b: the base step is the longest whole number of master elements (or whole
+    fraction of one) not longer than W / steps_per_pass; a cut-back halves the step, and
+    the steps after it land on the grid U = j·ΔU₀ again, in either direction."""
+    from types import SimpleNamespace
+
+    cfg = cell(GENTLE).resolve()  # master 16 elements across
+    st = Stepper(Model(cfg, top="rigid"), cfg)
+    W, h = cfg.cell.width, cfg.cell.width / 16
+    for n, expected in ((4, 4 * h), (5, 3 * h), (8, 2 * h), (16, h), (17, h / 2), (40, h / 3)):
+        assert st.base_step(n) == pytest.approx(expected, rel=1e-14), n
+    base = 2 * h
+    for sgn in (1.0, -1.0):
+        tried, failed = [], []
+
+        def advance(U, p, sliding):
+            tried.append(abs(U) / base)
+            if np.isclose(tried[-1], 4.0) and not failed:  # the first try at 4 fails
+                failed.append(U)
+                return SimpleNamespace(converged=False, reason="provoked")
+            st.U = U
+            return SimpleNamespace(converged=True, reason="")
+
+        st.U = sgn * 0.3 * base  # start off the grid
+        st.advance = advance
+        st.slide(sgn * 5 * base, 8)
+        # to the grid, along it, the failed step halved, back on the grid, the clipped end
+        np.testing.assert_allclose(tried, [1, 2, 3, 4, 3.5, 4, 5, 5.3], rtol=1e-12)

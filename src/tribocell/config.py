@@ -190,6 +190,8 @@ class Dynamics(_Model):
 
 class Solver(_Model):
     degree: Annotated[int, Field(ge=2, le=4)] = 2  # B-spline degree
+    #: at least this many sliding steps per pass: the step is rounded down to whole master
+    #: elements (or a whole fraction of one), theory eq. 7.2b
     steps_per_pass: Annotated[int, Field(ge=4)] = 48
     penalty: Positive = 1000.0  # ε_N = penalty · G_master / element size
     penalty_tangent: Positive = 1000.0  # ε_T likewise

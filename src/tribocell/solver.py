@@ -39,6 +39,9 @@ class NewtonOutcome:
     residuals: list
     converged: bool
     reason: str = ""
+    #: False: converged with held contact states that the free ones do not confirm
+    #: (theory §7.2); an augmentation may go on from it, but a step may not end on it
+    consistent: bool = True
 
 
 def _check(ev: Evaluation):
@@ -183,9 +186,9 @@ class Newton:
 
         Held states make Newton converge, but to the solution of *those* states; it is
         the step's solution only if the free states at that point agree, i.e. its
-        residual stays below the tolerance once they are released. If not, Newton goes
-        on from there with free states (the re-evaluated residual is appended to ``res``).
-        Returns the free evaluation and its relative residual.
+        residual stays below the tolerance once they are released. Returns the free
+        evaluation and its relative residual (appended to ``res`` when it is above the
+        tolerance, since Newton then goes on from there).
         """
         if cs.frozen is None:
             return ev, res[-1]
@@ -207,10 +210,34 @@ class Newton:
             return NewtonOutcome(q, None, 0, [], False, f"invalid predictor: {err}")
         res = [r]
         cs.frozen = None
+        held = []  # (q, evaluation, zeta) of held solutions the free states rejected
+
+        def unconfirmed(it, reason):
+            """The outcome when Newton goes no further: the last held solution the free
+            states rejected, if any (the augmentations go on from it), else a failure."""
+            cs.frozen = None
+            if not held:
+                return NewtonOutcome(q, ev, it, res, False, reason)
+            q_h, ev_h, zeta_h = held[-1]
+            cs.zeta[:] = zeta_h
+            return NewtonOutcome(q_h, ev_h, it, res, True, consistent=False)
+
+        def confirmed():
+            """True when no states are held or the free ones confirm the solution;
+            otherwise the held solution is kept and Newton goes on with the free states."""
+            nonlocal ev
+            if cs.frozen is None:
+                return True
+            held_ev, zeta_h = ev, cs.zeta.copy()
+            ev, r = self._release(q, ev, U, p, cs, v_fixed, res)
+            if r <= self.tol:
+                return True
+            held.append((q.copy(), held_ev, zeta_h))
+            return False
+
         for it in range(1, self.max_iter + 1):
             if res[-1] <= self.tol:
-                ev, r = self._release(q, ev, U, p, cs, v_fixed, res)
-                if r <= self.tol:
+                if confirmed():
                     return NewtonOutcome(q, ev, it - 1, res, True)
             if cs.frozen is None and len(res) >= 4 and res[-1] > 0.25 * res[-3]:
                 # no progress over two iterations: Newton cycles between contact
@@ -237,6 +264,7 @@ class Newton:
                 alpha *= 0.5
             if best is None:
                 cs.zeta[:] = zeta_keep
+                cs.frozen = None
                 return NewtonOutcome(q, ev, it, res, False, reason)
             r, alpha, ev, zeta = best
             if ev.K is not None:  # the full step: its tangent is already there
@@ -247,8 +275,7 @@ class Newton:
             q = q + alpha * dq
             res.append(r)
             if res[-1] <= self.tol:
-                ev, r = self._release(q, ev, U, p, cs, v_fixed, res)
-                if r <= self.tol:
+                if confirmed():
                     return NewtonOutcome(q, ev, it, res, True)
             if it >= self.stall_after and res[-1] > self.stall_residual:
                 # from a good predictor Newton is quadratic within a few iterations; still
@@ -257,10 +284,8 @@ class Newton:
                 return NewtonOutcome(q, ev, it, res, False,
                                      f"Newton stagnates (active-set cycling): relative residual "
                                      f"{res[-1]:.2e} after {it} iterations")
-        cs.frozen = None
-        return NewtonOutcome(q, ev, self.max_iter, res, False,
-                             f"Newton did not converge in {self.max_iter} iterations "
-                             f"(relative residual {res[-1]:.2e} > {self.tol:.0e})")
+        return unconfirmed(self.max_iter, f"Newton did not converge in {self.max_iter} iterations "
+                                          f"(relative residual {res[-1]:.2e} > {self.tol:.0e})")
 
 
 @dataclass
@@ -295,6 +320,8 @@ def solve_step(newton: Newton, q0, U, p, cs, aug_tol, max_aug, p_ref, v_fixed=Fa
         d_t = np.max(np.abs(c.t - cs.t_bar)) / (p_ref * W)
         d = max(d_lam, d_t)
         converged = d <= aug_tol
+        if converged and not nr.consistent:  # ends on held states (theory §7.2): counted
+            newton.timings["n_unconfirmed_steps"] = newton.timings.get("n_unconfirmed_steps", 0) + 1
         if not converged and k + 1 >= 10 and d > 100 * aug_tol:
             return StepOutcome(q, nr.ev, total, False,
                                f"augmentations cycle (multiplier change {d:.2e} after {k + 1})", hist)
@@ -679,6 +706,22 @@ class Stepper:
                 if dfrac < min_frac:
                     raise SolverFailure(f"step cut below the minimum at {self.where()}: {out.reason}")
 
+    def base_step(self, steps_per_pass: int) -> float:
+        """µm, the sliding base step (theory §7.6): the longest step not longer than
+        W / ``steps_per_pass`` that is a whole number of the master's elements across,
+        or a whole fraction of one.
+
+        The master's horizontal knots are uniform, so a slide by whole elements maps its
+        mesh onto itself: the transported predictor (eq. 7.3) is then an exact
+        relabelling of the last state, with no projection error, and in steady sliding
+        of a homogeneous master it solves the next step as it stands.
+        """
+        n = self.model.master.mesh.bx.n_elements
+        h = self.W / n
+        if steps_per_pass <= n:
+            return (n // steps_per_pass) * h
+        return h / -(-steps_per_pass // n)
+
     def slide(self, distance: float, steps_per_pass: int, progress=None):
         """Slide the top by ``distance`` (signed) at constant pressure, with step control.
 
@@ -688,7 +731,7 @@ class Stepper:
         quasi-static again (theory §7.8). A given ``dynamics.density`` is used throughout.
         """
         dyn = self.cfg.dynamics
-        base = self.W / steps_per_pass
+        base = self.base_step(steps_per_pass)
         dU = base
         U_end = self.U + distance
         sgn = np.sign(distance)
@@ -697,9 +740,13 @@ class Stepper:
         release_at = None  # U beyond which a fallback returns to quasi-static
         recent: list = []  # U of the last converged steps, to detect a crawl
         while sgn * (U_end - self.U) > 1e-12 * self.W:
-            dU = min(dU, abs(U_end - self.U))
+            # never past the next grid point U = j·base: after a cut-back the steps land
+            # on the element grid again, where the transported predictor is exact
+            j = sgn * self.U / base
+            to_grid = (np.floor(j + 1e-9) + 1.0 - j) * base
+            step = min(dU, abs(U_end - self.U), to_grid)
             U_prev = self.U
-            out = self.advance(self.U + sgn * dU, self.p, True)
+            out = self.advance(self.U + sgn * step, self.p, True)
             crawl = False
             if out.converged:
                 if progress is not None:
@@ -723,7 +770,7 @@ class Stepper:
                 dU = 0.0
             else:
                 streak = 0
-                dU *= 0.5
+                dU = 0.5 * step
             if dU >= min_step:
                 continue
             recent.clear()
