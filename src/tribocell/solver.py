@@ -755,6 +755,11 @@ class Stepper:
                 if streak >= 2 and dU < base:
                     dU = min(2 * dU, base)
                     streak = 0
+                j = abs(self.U) / base
+                if not self.dynamic and dU < base and abs(j - round(j)) < 1e-9:
+                    # on the grid the transported predictor is exact in steady sliding:
+                    # try the whole base step again (theory §7.4)
+                    dU, streak = base, 0
                 if release_at is not None and sgn * (self.U - release_at) >= 0:
                     self.set_dynamic(None)
                     release_at = None
