@@ -40,7 +40,8 @@ class NewtonOutcome:
     converged: bool
     reason: str = ""
     #: False: converged with held contact states that the free ones do not confirm
-    #: (theory §7.2); an augmentation may go on from it, but a step may not end on it
+    #: (theory §7.2); the augmentations go on from it, and a step that ends on it is
+    #: counted (``n_unconfirmed_steps``)
     consistent: bool = True
 
 
@@ -707,7 +708,7 @@ class Stepper:
                     raise SolverFailure(f"step cut below the minimum at {self.where()}: {out.reason}")
 
     def base_step(self, steps_per_pass: int) -> float:
-        """µm, the sliding base step (theory §7.6): the longest step not longer than
+        """µm, the sliding base step (theory §7.4 eq. 7.2b): the longest step not longer than
         W / ``steps_per_pass`` that is a whole number of the master's elements across,
         or a whole fraction of one.
 
