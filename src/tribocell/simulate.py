@@ -41,7 +41,7 @@ def simulate(config: Config | None = None, progress: bool = False, threads: int 
                 from tqdm.auto import tqdm
 
                 bar = tqdm(total=float(cfg.loading.passes), unit="pass", desc="sliding",
-                           bar_format="{l_bar}{bar}| {n:.2f}/{total:.0f} passes [{elapsed}<{remaining}]")
+                           bar_format="{l_bar}{bar}| {n:.2f}/{total:g} passes [{elapsed}<{remaining}]")
             tick = (lambda d: bar.update(d)) if bar is not None else None
             distance = cfg.loading.direction * cfg.loading.passes * cfg.cell.width
             stepper.set_dynamic(cfg.dynamics.density)  # None: quasi-static (fallback aside)
