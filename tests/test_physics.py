@@ -112,7 +112,7 @@ def test_newton_converges_quadratically(damping):
     assert order > 1.7, out.residuals
 
 
-def test_converged_newton_solves_satisfy_the_free_contact_states():
+def test_converged_newton_solves_satisfy_the_free_contact_states(monkeypatch):
     """A Newton solve that held its contact states (theory §7.2) reports itself confirmed
     only if the residual with the states its solution gives is below the tolerance.
 
@@ -137,12 +137,9 @@ def test_converged_newton_solves_satisfy_the_free_contact_states():
             (confirmed if out.consistent else unconfirmed).append(r / self.tol)
         return out
 
-    Newton.solve = checking
-    try:
-        st.approach()
-        st.ramp(cfg.loading.ramp_steps)
-    finally:
-        Newton.solve = solve
+    monkeypatch.setattr(Newton, "solve", checking)
+    st.approach()
+    st.ramp(cfg.loading.ramp_steps)
     assert len(confirmed) >= 10
     assert max(confirmed) <= 1.0, max(confirmed)
     assert all(r > 1.0 for r in unconfirmed)

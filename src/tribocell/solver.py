@@ -191,8 +191,6 @@ class Newton:
         evaluation and its relative residual (appended to ``res`` when it is above the
         tolerance, since Newton then goes on from there).
         """
-        if cs.frozen is None:
-            return ev, res[-1]
         cs.frozen = None
         ev, r = self._evaluate(q, U, p, cs, v_fixed)
         self.timings["n_released"] = self.timings.get("n_released", 0) + 1
@@ -211,29 +209,29 @@ class Newton:
             return NewtonOutcome(q, None, 0, [], False, f"invalid predictor: {err}")
         res = [r]
         cs.frozen = None
-        held = []  # (q, evaluation, zeta) of held solutions the free states rejected
+        held = None  # (q, evaluation, zeta) of the last held solution the free states rejected
 
         def unconfirmed(it, reason):
             """The outcome when Newton goes no further: the last held solution the free
             states rejected, if any (the augmentations go on from it), else a failure."""
             cs.frozen = None
-            if not held:
+            if held is None:
                 return NewtonOutcome(q, ev, it, res, False, reason)
-            q_h, ev_h, zeta_h = held[-1]
+            q_h, ev_h, zeta_h = held
             cs.zeta[:] = zeta_h
             return NewtonOutcome(q_h, ev_h, it, res, True, consistent=False)
 
         def confirmed():
             """True when no states are held or the free ones confirm the solution;
             otherwise the held solution is kept and Newton goes on with the free states."""
-            nonlocal ev
+            nonlocal ev, held
             if cs.frozen is None:
                 return True
             held_ev, zeta_h = ev, cs.zeta.copy()
             ev, r = self._release(q, ev, U, p, cs, v_fixed, res)
             if r <= self.tol:
                 return True
-            held.append((q.copy(), held_ev, zeta_h))
+            held = (q.copy(), held_ev, zeta_h)
             return False
 
         for it in range(1, self.max_iter + 1):
@@ -756,8 +754,7 @@ class Stepper:
                 if streak >= 2 and dU < base:
                     dU = min(2 * dU, base)
                     streak = 0
-                j = abs(self.U) / base
-                if not self.dynamic and dU < base and abs(j - round(j)) < 1e-9:
+                if not self.dynamic and dU < base and to_grid - step < 1e-9 * base:
                     # on the grid the transported predictor is exact in steady sliding:
                     # try the whole base step again (theory §7.4)
                     dU, streak = base, 0
