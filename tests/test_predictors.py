@@ -110,3 +110,42 @@ def test_sliding_steps_are_whole_master_elements_and_return_to_that_grid():
         st.slide(sgn * 5 * base, 8)
         # to the grid, along it, the failed step halved, back on the grid, the clipped end
         np.testing.assert_allclose(tried, [1, 2, 3, 4, 3.5, 4, 5, 5.3], rtol=1e-12)
+
+
+def test_the_predictor_that_solved_the_last_sliding_step_is_tried_first():
+    """Theory §7.6: after the first sliding step, the kind of candidate that solved the
+    previous sliding step is tried first — so through the stick phase a step no longer
+    starts with a transported attempt that is bound to fail, while in slip it still does.
+
+    Each attempt is marked as transported or not by the correction limit (eq. 7.1b), which
+    only the transported candidate gets.
+    """
+    cfg = cell(GENTLE, loading__passes=1.0).resolve()
+    st = Stepper(Model(cfg, top="rigid"), cfg)
+    st.approach()
+    st.ramp(cfg.loading.ramp_steps)
+    calls = []  # per sliding step tried: [(transported, converged), ...] in the order tried
+    attempt, advance = st._attempt, st.advance
+
+    def logged_attempt(*a, **k):
+        out, cs = attempt(*a, **k)
+        calls[-1].append((st.newton.max_correction is not None, out.converged))
+        return out, cs
+
+    def logged_advance(U, p, sliding, v_fixed=None):
+        calls.append([])
+        return advance(U, p, sliding, v_fixed)
+
+    st._attempt, st.advance = logged_attempt, logged_advance
+    st.slide(cfg.cell.width, cfg.loading.steps_per_pass)
+    lead, checked = None, {True: 0, False: 0}
+    for tried in calls:
+        if lead is not None:
+            assert tried[0][0] == lead, calls
+            checked[lead] += 1
+        if tried[-1][1]:
+            lead = tried[-1][0]
+    # the slide goes through both: sticking steps led by a stick predictor, slipping
+    # steps led by the transported state
+    assert checked[True] >= 3 and checked[False] >= 3, checked
+    assert calls[-1] == [(True, True)]  # steady slip: solved by the transported state at once

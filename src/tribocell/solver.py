@@ -480,6 +480,7 @@ class Stepper:
         self.U = 0.0
         self.p = 0.0
         self._prev = None  # (q, load parameter increment) of the previous step
+        self._lead: str | None = None  # kind of predictor that solved the last sliding step
         self.history: dict[str, list] = {k: [] for k in (
             "time", "t_over_T", "slide", "normal_disp", "fx", "fy", "mfc", "newton_iterations",
             "contact_fraction", "pressure", "dissipation", "regularized", "sliding")}
@@ -515,6 +516,7 @@ class Stepper:
         self.newton = Newton(model, self.newton.tol, self.newton.max_iter, self.newton.force_scale,
                              timings=self.newton.timings)
         self._prev = None
+        self._lead = None
         self.v, self.a = np.zeros(model.n), np.zeros(model.n)
         if self.dynamic:
             self._mass = model.mass_data(self._density)
@@ -609,21 +611,25 @@ class Stepper:
     def advance(self, U, p, sliding, v_fixed=None):
         """One step to (U, p); returns the outcome, state committed only on success."""
         dU, dp = U - self.U, p - self.p
-        preds = []
+        preds = []  # (kind, q, multipliers); None: the last multipliers
         transported = sliding and dU != 0 and v_fixed is None
         if transported:
-            preds.append(self._transported(dU))  # (q, multipliers); the rest keep the last ones
+            preds.append(("transported", *self._transported(dU)))
         if v_fixed is not None:
             q = self._rigid_shift(dV=v_fixed - self.model.normal_disp(self.q))
             q[self.model.v_dof] = v_fixed
-            preds.append((q, None))
+            preds.append(("rigid", q, None))
         else:
             key = dU if sliding else dp
             if self._prev is not None and self._prev[2] == sliding and self._prev[1] != 0:
-                preds.append((self.q + (self.q - self._prev[0]) * (key / self._prev[1]), None))
-            preds.append((self.q.copy(), None))  # only the top moves: right while the interface sticks
+                preds.append(("extrapolated", self.q + (self.q - self._prev[0]) * (key / self._prev[1]), None))
+            preds.append(("last", self.q.copy(), None))  # only the top moves: right while the interface sticks
             if sliding:
-                preds.append((self._rigid_shift(dU=dU), None))  # right once it slips
+                preds.append(("rigid", self._rigid_shift(dU=dU), None))  # right once it slips
+        if sliding and self._lead is not None:
+            # the kind that solved the last sliding step goes first (theory §7.6): the
+            # transported state in slip, the extrapolated one while the interface sticks
+            preds.sort(key=lambda pr: pr[0] != self._lead)
         out = None
         self._inertia = None
         if self.dynamic and sliding and dU != 0:
@@ -637,14 +643,16 @@ class Stepper:
         c = self.cfg.solver.damping
         self.newton.damping = c * self.p_bar if sliding and c > 0 else None
         try:
-            for k, (q_pred, mult) in enumerate(preds):
+            for kind, q_pred, mult in preds:
                 # the transported predictor is near the solution: its corrections are limited
-                self.newton.max_correction = lim if k == 0 and transported and lim > 0 else None
+                self.newton.max_correction = lim if kind == "transported" and lim > 0 else None
                 out, cs = self._attempt(q_pred, U, p, v_fixed is not None, mult)
                 if out.converged:
                     q_old = self.q
                     self._commit(out, cs, U, p, sliding)
                     self._prev = (q_old, key if v_fixed is None else 0.0, sliding)
+                    if sliding:
+                        self._lead = kind
                     return out
         finally:
             self.newton.inertia = None
