@@ -234,10 +234,9 @@ class Newton:
             held = (q.copy(), held_ev, zeta_h)
             return False
 
+        if r <= self.tol:  # the predictor solves the step (no states are held yet)
+            return NewtonOutcome(q, ev, 0, res, True)
         for it in range(1, self.max_iter + 1):
-            if res[-1] <= self.tol:
-                if confirmed():
-                    return NewtonOutcome(q, ev, it - 1, res, True)
             if cs.frozen is None and len(res) >= 4 and res[-1] > 0.25 * res[-3]:
                 # no progress over two iterations: Newton cycles between contact
                 # states; hold them fixed so that it converges (theory §7.2)
