@@ -7,6 +7,7 @@ or ``--set`` say otherwise). The table prints, per case, whether the run complet
 many steps needed inertia regularization, the wall time and AFC/P2P.
 
     python benchmarks/hard_regimes.py                          # default cell, 3 passes
+    python benchmarks/hard_regimes.py --corners ...            # the 16 corners of the box
     python benchmarks/hard_regimes.py --passes 0.5 --base examples/cell_10um.toml \\
         --set master.particle.vf=0.25 --set master.particle.shift=2.5   # quick look
 
@@ -35,6 +36,21 @@ CASES = [
     ("G_s = 100 MPa", {"slave.shear_modulus": 100.0}),
 ]
 
+#: the ends of each range, for ``--corners`` (all 2⁴ combinations)
+ENDS = [("interface.mu", "mu", (0.0, 0.5)), ("master.particle.mr", "MR", (1e-4, 1e2)),
+        ("loading.pressure", "p", (0.05, 2.0)), ("slave.shear_modulus", "G_s", (0.5, 100.0))]
+
+
+def corner_cases():
+    """The 16 corners of the box: every combination of the ends of the four ranges."""
+    from itertools import product
+
+    cases = []
+    for values in product(*(ends for _, _, ends in ENDS)):
+        label = " ".join(f"{short}={v:g}" for (_, short, _), v in zip(ENDS, values))
+        cases.append((label, {key: v for (key, _, _), v in zip(ENDS, values)}))
+    return cases
+
 
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -42,18 +58,22 @@ def main(argv=None):
     ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
     ap.add_argument("--passes", type=float, default=3.0)
     ap.add_argument("--only", nargs="*", help="labels of the cases to run (default: all)")
+    ap.add_argument("--corners", action="store_true",
+                    help="run the 16 corners of the box instead of one end of one range per case")
     args = ap.parse_args(argv)
     base = load_config(args.base, ["master.particle.mr=8", "master.particle.shift=-0.02",
                                    f"loading.passes={args.passes}", *args.set])
     rows = []
-    print(f"{'case':<16} {'completed':>9} {'regularized':>11} {'wall s':>8} {'AFC':>9} {'P2P':>9}  status")
-    for label, over in CASES:
+    cases = corner_cases() if args.corners else CASES
+    w = max(len(label) for label, _ in cases)
+    print(f"{'case':<{w}} {'completed':>9} {'regularized':>11} {'wall s':>8} {'AFC':>9} {'P2P':>9}  status")
+    for label, over in cases:
         if args.only and label not in args.only:
             continue
         try:
             cfg = base.with_overrides(over)
         except ConfigError as err:  # e.g. a particle the case's geometry rejects
-            print(f"{label:<16} {'invalid':>9} {'':>11} {'':>8} {'':>9} {'':>9}  {err}")
+            print(f"{label:<{w}} {'invalid':>9} {'':>11} {'':>8} {'':>9} {'':>9}  {err}")
             continue
         t0 = time.perf_counter()
         r = simulate(cfg)
@@ -61,7 +81,7 @@ def main(argv=None):
         n_reg = int(r.steps["regularized"].sum())
         row = (label, r.converged, n_reg, time.perf_counter() - t0, s["afc"], s["p2p"], r.status)
         rows.append(row)
-        print(f"{label:<16} {'yes' if r.converged else 'no':>9} {n_reg:>11d} {row[3]:8.1f} "
+        print(f"{label:<{w}} {'yes' if r.converged else 'no':>9} {n_reg:>11d} {row[3]:8.1f} "
               f"{s['afc']:9.5f} {s['p2p']:9.5f}  {r.status[:100]}", flush=True)
     done = sum(r[1] for r in rows)
     print(f"\n{done}/{len(rows)} completed, {sum(r[2] for r in rows)} regularized steps in all")
