@@ -206,3 +206,21 @@ def test_frictionless_cell_with_particle_has_zero_period_mean():
     p2p = mfc.max() - mfc.min()
     assert p2p > 0.01  # the particle makes the frictionless MFC oscillate
     assert abs(mean) < 0.02 * p2p
+
+
+def test_sliding_left_mirrors_the_particle_position():
+    """SPEC §6 mirror symmetry: the cell is symmetric about x = W/2, so sliding left with the
+    particle at α gives the mirror image of sliding right with it at −α (hence the optimal
+    positions of a left slide are those of a right slide, mirrored)."""
+    right, left = (simulate(cell(GENTLE, master__particle=dict(GENTLE_PARTICLE, mr=4.0, alpha=a),
+                                 loading__direction=d, loading__passes=0.25))
+                   for a, d in ((-0.3, 1), (0.3, -1)))
+    assert right.converged and left.converged
+    assert np.array_equal(right["t_over_T"], left["t_over_T"])
+    np.testing.assert_allclose(left["slide"], -right["slide"], rtol=0, atol=1e-12)
+    # every step, approach and ramp included: F_x mirrored, F_y the same (N/m; p̄W = 10 N/m)
+    np.testing.assert_allclose(left["fx"], -right["fx"], rtol=0, atol=1e-6)
+    np.testing.assert_allclose(left["fy"], right["fy"], rtol=0, atol=1e-6)
+    mfc = right["mfc"][right.sliding]
+    assert np.ptp(mfc) > 0.01  # off-centre, the particle makes the signal vary along the slide
+    np.testing.assert_allclose(left["mfc"][left.sliding], mfc, rtol=0, atol=1e-6)
