@@ -62,4 +62,4 @@ def simulate(config: Config | None = None, progress: bool = False, threads: int 
     snapshots = {"u": np.asarray(stepper.fields)} if stepper.fields else {}
     return Result(config=cfg, steps=steps, sliding=np.asarray(h["sliding"], bool), status=status,
                   wall_seconds=time.perf_counter() - t0, timings=timings, snapshots=snapshots,
-                  diagnostics={"last_residuals": stepper.residuals})
+                  diagnostics={"last_residuals": stepper.residuals, "stability": stepper.stability})

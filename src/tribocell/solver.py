@@ -497,6 +497,7 @@ class Stepper:
         self.fallbacks = 0  # how often the quasi-static slide fell back to inertia
         self._ssn = None
         self.crawl_steps = 40  # converged steps that must advance at least one base step
+        self.stability = None  # stability.Stability of the last converged state, after a sliding failure
 
     @property
     def model(self) -> Model:
@@ -792,7 +793,27 @@ class Stepper:
                 continue
             how = " with inertia regularization" if self.dynamic else ""
             where = f"at step {len(self.history['time'])}, {self.where()}"
+            why = self._stability_clause(min_step)
             if crawl:
                 raise SolverFailure(f"stalled{how} {where}: {self.crawl_steps} converged steps advanced "
-                                    f"less than one base step ({base:.3g} µm)")
-            raise SolverFailure(f"step cut below the minimum ({min_step:.2e} µm){how} {where}: {out.reason}")
+                                    f"less than one base step ({base:.3g} µm){why}")
+            raise SolverFailure(f"step cut below the minimum ({min_step:.2e} µm){how} {where}: {out.reason}{why}")
+
+    def _stability_clause(self, min_step: float) -> str:
+        """'; <snap or numerical failure>' for a sliding failure (theory §7.10), or ''.
+
+        The lowest full-slip mode of the last converged state, with the mass of the
+        regularization's density; kept in :attr:`stability`. A diagnosis that cannot be
+        made (ARPACK, an unusable tangent) leaves the failure's message as it is.
+        """
+        from .stability import sliding_stability
+
+        dyn = self.cfg.dynamics
+        try:
+            self.stability = sliding_stability(self.model, self.q, self.U, self.p, self.cs,
+                                               dyn.density or dyn.fallback_density, self.direction)
+        except (FloatingPointError, RuntimeError, ValueError, np.linalg.LinAlgError):
+            self.stability = None
+        if self.stability is None:
+            return ""
+        return "; " + self.stability.describe(min_step / self.velocity)

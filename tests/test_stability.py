@@ -1,0 +1,75 @@
+"""Stability diagnosis of a sliding failure (theory §7.10): snap or numerical failure."""
+
+import numpy as np
+import pytest
+from conftest import FLAT, cell
+
+from tribocell import solver as solver_mod
+from tribocell.model import Model
+from tribocell.simulate import simulate
+from tribocell.solver import Stepper
+from tribocell.stability import sliding_stability
+from tribocell.units import density_to_internal
+
+
+@pytest.fixture(scope="module")
+def flat_sliding():
+    """A flat-on-flat cell in full slip (a quarter pass after the ramp)."""
+    cfg = cell(FLAT).resolve()
+    st = Stepper(Model(cfg, top="rigid"), cfg)
+    st.approach()
+    st.ramp(cfg.loading.ramp_steps)
+    st.slide(0.25 * cfg.cell.width, cfg.loading.steps_per_pass)
+    return st
+
+
+def test_lowest_mode_moves_by_a_mass_proportional_shift_of_the_tangent(flat_sliding, monkeypatch):
+    """(K − cM) φ = (ω² − c) M φ: the reported ω² moves by exactly −c, and the verdict with it."""
+    st = flat_sliding
+    m, rho = st.model, 1e-5
+    s0 = sliding_stability(m, st.q, st.U, st.p, st.cs, rho)
+    assert s0 is not None and not s0.unstable and s0.omega2 > 0
+    assert s0.n_slip == len(st.cs.lam_bar)  # flat on flat: every node touches
+    assert np.isinf(s0.growth_time)
+    c = 1.2 * s0.omega2
+    M = m.mass_data(density_to_internal(rho))
+    evaluate = Model.evaluate
+
+    def shifted(self, *a, **k):
+        ev = evaluate(self, *a, **k)
+        if ev.K is not None:
+            ev.K.data -= c * M
+        return ev
+
+    monkeypatch.setattr(Model, "evaluate", shifted)
+    s1 = sliding_stability(m, st.q, st.U, st.p, st.cs, rho)
+    assert s1.omega2 == pytest.approx(s0.omega2 - c, rel=1e-6)
+    assert s1.unstable and s1.growth_time == pytest.approx(1.0 / np.sqrt(0.2 * s0.omega2), rel=1e-6)
+    # ω² ρ is a property of the state: half the density, twice the ω²
+    s2 = sliding_stability(m, st.q, st.U, st.p, st.cs, rho / 2)
+    assert s2.omega2 == pytest.approx(2 * s1.omega2, rel=1e-6)
+    assert "the sliding state is unstable" in s1.describe() and "a snap" in s1.describe()
+
+
+@pytest.mark.parametrize("negative_mass, verdict", [
+    (False, "no unstable mode with the interface in full slip"),
+    (True, "the sliding state is unstable"),  # −M turns every ω² negative
+])
+def test_a_sliding_failure_says_whether_it_is_a_snap(monkeypatch, negative_mass, verdict):
+    advance = solver_mod.Stepper.advance
+
+    def blocked(self, U, p, sliding, v_fixed=None):  # no sliding step passes U = 0.3 W
+        if sliding and U > 0.3 * self.W:
+            return solver_mod.StepOutcome(self.q, None, 0, False, "sabotaged", [])
+        return advance(self, U, p, sliding, v_fixed)
+
+    monkeypatch.setattr(solver_mod.Stepper, "advance", blocked)
+    if negative_mass:
+        mass = Model.mass_data
+        monkeypatch.setattr(Model, "mass_data", lambda self, rho: -mass(self, rho))
+    r = simulate(cell(FLAT, **{"dynamics.fallback": False}))
+    assert r.status.startswith("step cut below the minimum") and "sabotaged" in r.status
+    assert verdict in r.status
+    s = r.diagnostics["stability"]
+    assert s.unstable == negative_mass
+    assert s.n_slip == 6  # flat on flat: all six contact nodes of the 6-element master touch
