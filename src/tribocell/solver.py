@@ -109,7 +109,7 @@ class Newton:
     force_scale: float  # N/m, p̄·W: residuals are measured relative to it
     linear: LinearSolver = field(default_factory=LinearSolver)
     max_backtrack: int = 6
-    stall_after: int = 15  # iterations after which a residual above stall_residual gives up
+    stall_after: int = 11  # iterations after which a residual above stall_residual gives up (theory §7.8)
     stall_residual: float = 1e-3
     timings: dict = field(default_factory=lambda: {"solve": 0.0})
     inertia: Inertia | None = None  # set by the stepper for a dynamic step
