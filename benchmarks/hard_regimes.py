@@ -4,7 +4,9 @@ The box: μ up to 0.5, MR from 1e-4 to 1e2, p̄ from 0.05 to 2 MPa, G_s from 0.5
 100 MPa, with a particle near the surface. Each case takes one parameter to one end of
 its range, the others at the base (the default cell with a particle, unless ``--base``
 or ``--set`` say otherwise). The table prints, per case, whether the run completed, how
-many steps needed inertia regularization, the wall time and AFC/P2P.
+many steps needed inertia regularization, the wall time, AFC/P2P and, for a run that
+stopped while sliding, the stability verdict of its last state (theory §7.10: snap,
+stick-slip snap or numerical failure).
 
     python benchmarks/hard_regimes.py                          # default cell, 3 passes
     python benchmarks/hard_regimes.py --corners ...            # the 16 corners of the box
@@ -52,6 +54,14 @@ def corner_cases():
     return cases
 
 
+def _verdict(r) -> str:
+    """The stability verdict of a sliding failure (theory §7.10): snap, stick-slip, numerical."""
+    st = r.diagnostics.get("stability")
+    if r.converged or st is None:
+        return "-"
+    return "snap" if st.unstable_held else "stick-slip" if st.unstable else "numerical"
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--base", help="base config file (default: the default cell)")
@@ -66,14 +76,15 @@ def main(argv=None):
     rows = []
     cases = corner_cases() if args.corners else CASES
     w = max(len(label) for label, _ in cases)
-    print(f"{'case':<{w}} {'completed':>9} {'regularized':>11} {'wall s':>8} {'AFC':>9} {'P2P':>9}  status")
+    print(f"{'case':<{w}} {'completed':>9} {'regularized':>11} {'wall s':>8} {'AFC':>9} {'P2P':>9} "
+          f"{'failure':>10}  status")
     for label, over in cases:
         if args.only and label not in args.only:
             continue
         try:
             cfg = base.with_overrides(over)
         except ConfigError as err:  # e.g. a particle the case's geometry rejects
-            print(f"{label:<{w}} {'invalid':>9} {'':>11} {'':>8} {'':>9} {'':>9}  {err}")
+            print(f"{label:<{w}} {'invalid':>9} {'':>11} {'':>8} {'':>9} {'':>9} {'':>10}  {err}")
             continue
         t0 = time.perf_counter()
         r = simulate(cfg)
@@ -82,7 +93,7 @@ def main(argv=None):
         row = (label, r.converged, n_reg, time.perf_counter() - t0, s["afc"], s["p2p"], r.status)
         rows.append(row)
         print(f"{label:<{w}} {'yes' if r.converged else 'no':>9} {n_reg:>11d} {row[3]:8.1f} "
-              f"{s['afc']:9.5f} {s['p2p']:9.5f}  {r.status[:100]}", flush=True)
+              f"{s['afc']:9.5f} {s['p2p']:9.5f} {_verdict(r):>10}  {r.status[:100]}", flush=True)
     done = sum(r[1] for r in rows)
     print(f"\n{done}/{len(rows)} completed, {sum(r[2] for r in rows)} regularized steps in all")
 
