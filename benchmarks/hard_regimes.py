@@ -59,7 +59,7 @@ def _verdict(r) -> str:
     st = r.diagnostics.get("stability")
     if r.converged or st is None:
         return "-"
-    return "snap" if st.unstable_held else "stick-slip" if st.unstable else "numerical"
+    return st.kind
 
 
 def main(argv=None):

@@ -55,7 +55,7 @@ def test_lowest_mode_moves_by_a_mass_proportional_shift_of_the_tangent(flat_slid
 
 def test_a_state_that_only_its_stick_nodes_hold_is_called_a_stick_slip_snap():
     s = Stability(omega2=-4e12, omega2_held=7e11, density=1e-5, x=0.57, n_slip=15, n_stick=6)
-    assert s.unstable and not s.unstable_held
+    assert s.unstable and not s.unstable_held and s.kind == "stick-slip"
     assert s.growth_time == pytest.approx(5e-7, rel=1e-12)  # 1/√(4·10¹²) µs
     text = s.describe(min_dt=1.85e-7)
     assert "stable only while its 6 stick nodes hold" in text and "a stick-slip snap" in text

@@ -802,9 +802,9 @@ class Stepper:
     def _stability_clause(self, min_step: float) -> str:
         """'; <snap or numerical failure>' for a sliding failure (theory §7.10), or ''.
 
-        The lowest modes of the last converged state, as it stands and in full slip,
-        with the mass of the regularization's density; kept in :attr:`stability`. A diagnosis that cannot be
-        made (ARPACK, an unusable tangent) leaves the failure's message as it is.
+        The lowest modes of the last converged state, as it stands and in full slip, with
+        the mass of the regularization's density; kept in :attr:`stability`. A diagnosis
+        that cannot be made (ARPACK, an unusable tangent) leaves the message as it is.
         """
         from .stability import sliding_stability
 

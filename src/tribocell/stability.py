@@ -51,18 +51,24 @@ class Stability:
         return self.omega2_held < 0.0
 
     @property
+    def kind(self) -> str:
+        """The verdict: "snap" (unstable as it stands), "stick-slip" (held only by its
+        stick nodes) or "numerical" (no unstable mode)."""
+        return "snap" if self.unstable_held else "stick-slip" if self.unstable else "numerical"
+
+    @property
     def growth_time(self) -> float:
         """µs, e-folding time 1/√(−ω²) of the full-slip mode (inf when stable)."""
         return 1.0 / np.sqrt(-self.omega2) if self.unstable else np.inf
 
     def describe(self, min_dt: float | None = None) -> str:
         """One clause for a failure message; ``min_dt`` (µs): the duration of the minimum step."""
-        if not self.unstable and not self.unstable_held:
+        if self.kind == "numerical":
             return (f"no unstable mode, with the contact states as they are or in full slip (lowest ω² "
                     f"{self.omega2_held:.3g} and {self.omega2:.3g} µs⁻²): a numerical failure, not a snap")
         mode = (f"with its {self.n_slip} contact nodes in full slip a mode grows in τ = {self.growth_time:.3g} µs "
                 f"at ρ = {self.density:.3g} kg/m³ (τ ∝ √ρ), largest on the contact surface at x = {self.x:.4g} µm")
-        if self.unstable_held:
+        if self.kind == "snap":
             s = f"the state is unstable even as it stands (lowest ω² = {self.omega2_held:.3g} µs⁻²)"
             if self.unstable:
                 s += f"; {mode}"
