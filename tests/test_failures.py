@@ -134,3 +134,38 @@ def test_a_crawling_slide_falls_back_then_stops_with_its_reason(monkeypatch):
     # the quasi-static crawl came first, then the regularized one: both are kept
     reg = r["regularized"][r.sliding].astype(bool)
     assert (~reg).sum() >= 40 and reg.sum() >= 40
+
+
+def test_a_step_that_fails_at_the_minimum_is_relaxed_to_the_quasi_static_equilibrium(monkeypatch):
+    # every quasi-static step across U* = 0.6 W fails, however short: only the relaxation
+    # at fixed slide (theory §7.11), whose pseudo-steps are not sabotaged, can pass it
+    cfg = cell(FLAT, dynamics__relax=True)
+    W, mu = cfg.cell.width, cfg.interface.mu
+    ref = simulate(cfg)
+    U_star = 0.6 * W
+    advance = solver_mod.Stepper.advance
+
+    def blocked(self, U, p, sliding, v_fixed=None):
+        if sliding and self.U < U_star <= U:
+            return solver_mod.StepOutcome(self.q, None, 0, False, "sabotaged", [])
+        return advance(self, U, p, sliding, v_fixed)
+
+    monkeypatch.setattr(solver_mod.Stepper, "advance", blocked)
+    r = simulate(cfg)
+    assert r.converged, r.status
+    relaxed = r["relaxed"].astype(bool)
+    assert relaxed.sum() == 1 and r["regularized"].sum() == 0  # no inertia fallback needed
+    k = int(np.flatnonzero(relaxed)[0])
+    U_prev, U_k = r["slide"][k - 1], r["slide"][k]
+    assert U_prev < U_star <= U_k
+    # the relaxed step is the quasi-static equilibrium: flat on flat, MFC = μ and the
+    # plate's V that of the unsabotaged run
+    assert r["mfc"][k] == pytest.approx(mu, rel=1e-6)
+    assert r["normal_disp"][k] == pytest.approx(ref["normal_disp"][ref.sliding][-1], rel=1e-6)
+    # full slip over the step: the frictional work of the pseudo-time path is μ p̄ W ΔU
+    fy = r["fy"][k]
+    assert r["dissipation"][k] == pytest.approx(mu * fy * (U_k - U_prev), rel=1e-5)
+    assert summary_dict(r)["relaxed_steps"] == 1
+    assert r.diagnostics["relaxations"][0]["pseudo_steps"] >= 1
+    assert summarize(r)["afc"] == pytest.approx(mu, rel=1e-6)
+

@@ -181,6 +181,10 @@ class Interface(_Model):
 
 class Dynamics(_Model):
     density: Positive | None = None  # kg/m³; None = quasi-static
+    #: may a sliding step that fails even at the minimum step pass the snap by a relaxation
+    #: at fixed slide (theory §7.11) before the inertia fallback is tried; off by default
+    #: until it is shown to get the default composite cells through (docs/verification.md §6)
+    relax: bool = False
     fallback: bool = True  # may the solver fall back to inertia where quasi-static fails
     #: kg/m³, the scaled density of a fallback when ``density`` is not given
     fallback_density: Positive = 1e-5

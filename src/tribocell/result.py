@@ -23,6 +23,7 @@ STEP_FIELDS = (
     "pressure",  # MPa, applied macroscopic pressure at the step
     "dissipation",  # N/m·µm, frictional work dissipated at the interface in the step
     "regularized",  # 1 where the step was solved with inertia regularization, else 0
+    "relaxed",  # 1 where the step was reached by a snap relaxation at fixed slide, else 0
 )
 
 

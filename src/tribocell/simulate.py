@@ -57,9 +57,11 @@ def simulate(config: Config | None = None, progress: bool = False, threads: int 
     steps = {k: np.asarray(h[k], float) for k in STEP_FIELDS}
     steps["newton_iterations"] = steps["newton_iterations"].astype(int)
     steps["regularized"] = steps["regularized"].astype(int)
+    steps["relaxed"] = steps["relaxed"].astype(int)
     timings = dict(stepper.model.timings)
     timings.update(stepper.newton.timings)
     snapshots = {"u": np.asarray(stepper.fields)} if stepper.fields else {}
     return Result(config=cfg, steps=steps, sliding=np.asarray(h["sliding"], bool), status=status,
                   wall_seconds=time.perf_counter() - t0, timings=timings, snapshots=snapshots,
-                  diagnostics={"last_residuals": stepper.residuals, "stability": stepper.stability})
+                  diagnostics={"last_residuals": stepper.residuals, "stability": stepper.stability,
+                               "relaxations": stepper.relaxations})

@@ -100,6 +100,35 @@ class Inertia:
 
 
 @dataclass
+class Relaxation:
+    """Pseudo-time step of a snap relaxation (docs/theory.md §7.11, eq. 7.11a).
+
+    A viscous pull towards the last pseudo-time state q_n with the mass matrix as metric:
+    s M (q − q_n) is added to the residual and s M to the tangent. The pull vanishes at
+    a rest point of the flow, which is therefore an equilibrium of the quasi-static
+    problem itself.
+    """
+
+    mass: np.ndarray  # M at unit density, in the model's reduced CSR pattern (data array)
+    indices: np.ndarray
+    indptr: np.ndarray
+    shift: float  # s, MPa/µm² per unit internal density: the inverse pseudo-time step
+    q_n: np.ndarray
+
+    def __post_init__(self):
+        n = len(self.indptr) - 1
+        self._M = sp.csr_matrix((self.mass, self.indices, self.indptr), shape=(n, n))
+
+    def pull(self, q) -> np.ndarray:
+        return self.shift * (self._M @ (q - self.q_n))
+
+    def add(self, ev, q):
+        ev.R += self.pull(q)
+        if ev.K is not None:
+            ev.K.data += self.shift * self.mass
+
+
+@dataclass
 class Newton:
     """Newton's method with a backtracking safeguard on a :class:`Model`."""
 
@@ -482,7 +511,7 @@ class Stepper:
         self._lead: str | None = None  # kind of predictor that solved the last sliding step
         self.history: dict[str, list] = {k: [] for k in (
             "time", "t_over_T", "slide", "normal_disp", "fx", "fy", "mfc", "newton_iterations",
-            "contact_fraction", "pressure", "dissipation", "regularized", "sliding")}
+            "contact_fraction", "pressure", "dissipation", "regularized", "relaxed", "sliding")}
         self.residuals: list = []  # Newton residual histories of the last step
         self.on_step = on_step
         self.direction = cfg.loading.direction
@@ -498,6 +527,10 @@ class Stepper:
         self._ssn = None
         self.crawl_steps = 40  # converged steps that must advance at least one base step
         self.stability = None  # stability.Stability of the last converged state, after a sliding failure
+        self._unit_mass = None  # M at unit density, for snap relaxations (theory §7.11)
+        self._relaxing = False  # the step being committed ends a snap relaxation
+        self.relaxations: list[dict] = []  # one record per snap relaxation that passed
+        self.relax_jump: float | None = None  # slide of a relaxation in base steps (None: the failed step)
 
     @property
     def model(self) -> Model:
@@ -518,6 +551,7 @@ class Stepper:
         self._prev = None
         self._lead = None
         self.v, self.a = np.zeros(model.n), np.zeros(model.n)
+        self._unit_mass = None
         if self.dynamic:
             self._mass = model.mass_data(self._density)
 
@@ -576,6 +610,7 @@ class Stepper:
         h["dissipation"].append(ev.contact.dissipation)
         h["sliding"].append(sliding)
         h["regularized"].append(self._inertia is not None)
+        h["relaxed"].append(self._relaxing)
         if self.cfg.solver.store_fields:
             self.fields.append(self.model.expand(out.q, U))
         if self.on_step is not None:
@@ -660,6 +695,92 @@ class Stepper:
             self._inertia = None
         return out
 
+    def relax(self, U, p, max_pseudo: int = 200) -> bool:
+        """Pass a snap at the fixed slide ``U`` by pseudo-transient continuation (theory §7.11).
+
+        Each pseudo-time step solves R(q) + s M (q − q_n) = 0 from the last one, q_n,
+        and commits its contact history (the slip of the snap happens along this path).
+        The shift s starts at the tangent's scale, where Newton cannot fail, and drops by
+        a factor f (4 at first) after every pseudo-step that converges; after one that
+        does not, f is square-rooted and s set back between the last level that converged
+        and the one that failed. Once the viscous pull is below 1e-3 of p̄W the
+        quasi-static step is tried from there; when it converges it is committed as the
+        step at U, flagged ``relaxed``, with the frictional work of the pseudo-time path in
+        its dissipation. Returns False, with the state as it was, when the relaxation does
+        not reach an equilibrium in ``max_pseudo`` pseudo-steps.
+        """
+        m = self.model
+        if self._unit_mass is None:
+            self._unit_mass = m.mass_data(1.0)
+        M = self._unit_mass
+        q0, cs0 = self.q, self.cs
+        dU = U - self.U
+        preds = [self._transported(dU), (self._rigid_shift(dU=dU), None), (self.q.copy(), None)]
+        try:
+            ev = self.newton._eval(self.q, self.U, self.p, self.cs.copy())
+        except _Invalid:
+            return False
+        s0 = float(np.mean(ev.K.data[m.diag_slots]) / np.mean(M[m.diag_slots]))
+        s, s_ok, f, q_n = s0, None, 4.0, self.q
+        t = self.newton.timings
+        solves0 = t.get("n_solves", 0)
+        rec = {"slide": float(U), "pseudo_steps": 0, "failed_pseudo_steps": 0,
+               "friction_dissipation": 0.0, "viscous_dissipation": 0.0}
+        done = None
+        try:
+            for _ in range(max_pseudo):
+                relax = Relaxation(M, m.indices, m.indptr, s, q_n)
+                self.newton.inertia = relax
+                for q_pred, mult in preds:
+                    out, cs = self._attempt(q_pred, U, p, False, mult)
+                    if out.converged:
+                        break
+                if not out.converged:
+                    rec["failed_pseudo_steps"] += 1
+                    if s_ok is not None and f > 1.1:  # between the last good level and this one
+                        f = f ** 0.5
+                        s = s_ok / f
+                    else:  # even the last good level fails now: back off upwards
+                        s, s_ok, f = 16.0 * (s_ok or s), None, 4.0
+                        if s > 1e3 * s0:
+                            break
+                    continue
+                cs.zeta_n[:] = cs.zeta
+                self.cs = cs
+                pull = relax.pull(out.q)
+                rec["pseudo_steps"] += 1
+                rec["friction_dissipation"] += float(out.ev.contact.dissipation)
+                rec["viscous_dissipation"] += float(pull @ (out.q - q_n))
+                q_n, preds = out.q, [(out.q, None)]
+                if np.max(np.abs(pull)) <= 1e-3 * self.newton.force_scale:
+                    self.newton.inertia = None
+                    out, cs = self._attempt(q_n, U, p, False)
+                    if out.converged:
+                        done = (out, cs)
+                        break
+                s_ok = s
+                s /= f
+                f = min(f * f, 4.0)
+        finally:
+            self.newton.inertia = None
+        rec["solves"] = t.get("n_solves", 0) - solves0
+        if done is None:
+            self.q, self.cs = q0, cs0
+            return False
+        out, cs = done
+        self._relaxing = True
+        try:
+            self._commit(out, cs, U, p, True)
+        finally:
+            self._relaxing = False
+        self.history["dissipation"][-1] += rec["friction_dissipation"]
+        # the path's rate is lost in the snap: the next fallback starts from rigid sliding
+        self.v = self._rigid_shift(dU=self.direction * self.velocity) - self.q
+        self.a = np.zeros_like(self.a)
+        self._prev, self._lead = None, None
+        self.relaxations.append(rec)
+        return True
+
     # ------------------------------------------------------------ phases
     def approach(self):
         """Close the initial single-point contact under displacement control of V."""
@@ -732,8 +853,9 @@ class Stepper:
     def slide(self, distance: float, steps_per_pass: int, progress=None):
         """Slide the top by ``distance`` (signed) at constant pressure, with step control.
 
-        Where even the minimum step fails quasi-statically and ``dynamics.fallback`` is
-        on, the slide goes on with inertia regularization from the last converged state
+        Where even the minimum step fails quasi-statically, the snap is first relaxed at
+        the slide of that step (``dynamics.relax``, theory §7.11). Where that fails too
+        and ``dynamics.fallback`` is on, the slide goes on with inertia regularization from the last converged state
         (``dynamics.fallback_density``) for ``dynamics.fallback_hold`` passes, then tries
         quasi-static again (theory §7.8). A given ``dynamics.density`` is used throughout.
         """
@@ -784,6 +906,17 @@ class Stepper:
                 dU = 0.5 * step
             if dU >= min_step:
                 continue
+            if dyn.relax and not self.dynamic and not crawl:
+                # a snap: pass it at the slide of the step that failed (theory §7.11);
+                # the relaxed step counts towards the crawl test like any other
+                U_prev = self.U
+                jump = self.relax_jump * base if self.relax_jump else max(step, min_step)
+                if self.relax(self.U + sgn * jump, self.p):
+                    if progress is not None:
+                        progress(abs(self.U - U_prev) / self.W)
+                    recent.append(self.U)
+                    dU, streak = base, 0
+                    continue
             recent.clear()
             if dyn.fallback and not self.dynamic:
                 self.set_dynamic(dyn.fallback_density)

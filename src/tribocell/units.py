@@ -32,6 +32,7 @@ UNITS = {
     "mfc": "1",
     "newton_iterations": "1",
     "regularized": "1",
+    "relaxed": "1",
     "contact_fraction": "1",
     "pressure": "MPa",
     "dissipation": "uJ m-1",
