@@ -702,9 +702,9 @@ class Stepper:
         and commits its contact history (the slip of the snap happens along this path).
         The shift s starts at the tangent's scale, where Newton cannot fail, and drops by
         a factor f (4 at first) after every pseudo-step that converges; after one that
-        does not, f is square-rooted and s set back between the last level that converged
-        and the one that failed. Once the viscous pull is below 1e-3 of p̄W the
-        quasi-static step is tried from there; when it converges it is committed as the
+        does not, the flow goes on at the last level that converged with f square-rooted.
+        Once the viscous pull is below 1e-3 of p̄W and smaller than at the pseudo-step
+        before, the quasi-static step is tried from there; when it converges it is committed as the
         step at U, flagged ``relaxed``, with the frictional work of the pseudo-time path in
         its dissipation. Returns False, with the state as it was, when the relaxation does
         not reach an equilibrium in ``max_pseudo`` pseudo-steps.
@@ -722,6 +722,7 @@ class Stepper:
             return False
         s0 = float(np.mean(ev.K.data[m.diag_slots]) / np.mean(M[m.diag_slots]))
         s, s_ok, f, q_n = s0, None, 4.0, self.q
+        r_pull = np.inf  # relative pull of the last pseudo-step
         t = self.newton.timings
         solves0 = t.get("n_solves", 0)
         rec = {"slide": float(U), "pseudo_steps": 0, "failed_pseudo_steps": 0,
@@ -737,11 +738,10 @@ class Stepper:
                         break
                 if not out.converged:
                     rec["failed_pseudo_steps"] += 1
-                    if s_ok is not None and f > 1.1:  # between the last good level and this one
-                        f = f ** 0.5
-                        s = s_ok / f
-                    else:  # even the last good level fails now: back off upwards
-                        s, s_ok, f = 16.0 * (s_ok or s), None, 4.0
+                    if s_ok is not None and s < s_ok:  # go on at the level that converged
+                        s, f = s_ok, max(f ** 0.5, 1.05)
+                    else:  # even that level fails now: back off upwards
+                        s, s_ok, f = 4.0 * s, None, 2.0
                         if s > 1e3 * s0:
                             break
                     continue
@@ -752,7 +752,8 @@ class Stepper:
                 rec["friction_dissipation"] += float(out.ev.contact.dissipation)
                 rec["viscous_dissipation"] += float(pull @ (out.q - q_n))
                 q_n, preds = out.q, [(out.q, None)]
-                if np.max(np.abs(pull)) <= 1e-3 * self.newton.force_scale:
+                r_pull, r_prev = float(np.max(np.abs(pull))) / self.newton.force_scale, r_pull
+                if r_pull <= 1e-3 and r_pull < r_prev:  # small and settling: try the step itself
                     self.newton.inertia = None
                     out, cs = self._attempt(q_n, U, p, False)
                     if out.converged:
