@@ -530,7 +530,8 @@ class Stepper:
         self._unit_mass = None  # M at unit density, for snap relaxations (theory §7.11)
         self._relaxing = False  # the step being committed ends a snap relaxation
         self.relaxations: list[dict] = []  # one record per snap relaxation that passed
-        self.relax_jump: float | None = None  # slide of a relaxation in base steps (None: the failed step)
+        #: slide of a relaxation in base steps (None: that of the failed step); a probe knob
+        self.relax_jump: float | None = None
 
     @property
     def model(self) -> Model:
@@ -704,10 +705,10 @@ class Stepper:
         a factor f (4 at first) after every pseudo-step that converges; after one that
         does not, the flow goes on at the last level that converged with f square-rooted.
         Once the viscous pull is below 1e-3 of p̄W and smaller than at the pseudo-step
-        before, the quasi-static step is tried from there; when it converges it is committed as the
-        step at U, flagged ``relaxed``, with the frictional work of the pseudo-time path in
-        its dissipation. Returns False, with the state as it was, when the relaxation does
-        not reach an equilibrium in ``max_pseudo`` pseudo-steps.
+        before, the quasi-static step is tried from there; when it converges it is
+        committed as the step at U, flagged ``relaxed``, with the frictional work of the
+        pseudo-time path in its dissipation. Returns False, with the state as it was,
+        when the relaxation does not reach an equilibrium in ``max_pseudo`` pseudo-steps.
         """
         m = self.model
         if self._unit_mass is None:
@@ -730,8 +731,8 @@ class Stepper:
         done = None
         try:
             for _ in range(max_pseudo):
-                relax = Relaxation(M, m.indices, m.indptr, s, q_n)
-                self.newton.inertia = relax
+                flow = Relaxation(M, m.indices, m.indptr, s, q_n)
+                self.newton.inertia = flow
                 for q_pred, mult in preds:
                     out, cs = self._attempt(q_pred, U, p, False, mult)
                     if out.converged:
@@ -747,7 +748,7 @@ class Stepper:
                     continue
                 cs.zeta_n[:] = cs.zeta
                 self.cs = cs
-                pull = relax.pull(out.q)
+                pull = flow.pull(out.q)
                 rec["pseudo_steps"] += 1
                 rec["friction_dissipation"] += float(out.ev.contact.dissipation)
                 rec["viscous_dissipation"] += float(pull @ (out.q - q_n))
@@ -856,9 +857,10 @@ class Stepper:
 
         Where even the minimum step fails quasi-statically, the snap is first relaxed at
         the slide of that step (``dynamics.relax``, theory §7.11). Where that fails too
-        and ``dynamics.fallback`` is on, the slide goes on with inertia regularization from the last converged state
-        (``dynamics.fallback_density``) for ``dynamics.fallback_hold`` passes, then tries
-        quasi-static again (theory §7.8). A given ``dynamics.density`` is used throughout.
+        and ``dynamics.fallback`` is on, the slide goes on with inertia regularization
+        from the last converged state (``dynamics.fallback_density``) for
+        ``dynamics.fallback_hold`` passes, then tries quasi-static again (theory §7.8). A
+        given ``dynamics.density`` is used throughout.
         """
         dyn = self.cfg.dynamics
         base = self.base_step(steps_per_pass)
