@@ -4,9 +4,9 @@ The box: μ up to 0.5, MR from 1e-4 to 1e2, p̄ from 0.05 to 2 MPa, G_s from 0.5
 100 MPa, with a particle near the surface. Each case takes one parameter to one end of
 its range, the others at the base (the default cell with a particle, unless ``--base``
 or ``--set`` say otherwise). The table prints, per case, whether the run completed, how
-many steps needed inertia regularization or a snap relaxation (theory §7.11), the wall time, AFC/P2P and, for a run that
-stopped while sliding, the stability verdict of its last state (theory §7.10: snap,
-stick-slip snap or numerical failure).
+many steps needed inertia regularization or a snap relaxation (theory §7.11), the wall
+time, AFC/P2P and, for a run that stopped while sliding, the stability verdict of its
+last state (theory §7.10: snap, stick-slip snap or numerical failure).
 
     python benchmarks/hard_regimes.py                          # default cell, 3 passes
     python benchmarks/hard_regimes.py --corners ...            # the 16 corners of the box

@@ -52,6 +52,12 @@ def _check(ev: Evaluation):
         raise _Invalid("NaN in the residual")
 
 
+def _pattern_matrix(data, indices, indptr) -> sp.csr_matrix:
+    """The square CSR matrix of ``data`` in the model's reduced pattern."""
+    n = len(indptr) - 1
+    return sp.csr_matrix((data, indices, indptr), shape=(n, n))
+
+
 @dataclass
 class Inertia:
     """Newmark step for the scaled-density regularization (docs/theory.md §7.8).
@@ -90,8 +96,7 @@ class Inertia:
         return self.v_n + self.dt * ((1.0 - self.gamma) * self.a_n + self.gamma * a)
 
     def __post_init__(self):
-        n = len(self.indptr) - 1
-        self._M = sp.csr_matrix((self.mass, self.indices, self.indptr), shape=(n, n))
+        self._M = _pattern_matrix(self.mass, self.indices, self.indptr)
 
     def add(self, ev, q):
         ev.R += self._M @ self.accel(q)
@@ -116,8 +121,7 @@ class Relaxation:
     q_n: np.ndarray
 
     def __post_init__(self):
-        n = len(self.indptr) - 1
-        self._M = sp.csr_matrix((self.mass, self.indices, self.indptr), shape=(n, n))
+        self._M = _pattern_matrix(self.mass, self.indices, self.indptr)
 
     def pull(self, q) -> np.ndarray:
         return self.shift * (self._M @ (q - self.q_n))
@@ -528,7 +532,6 @@ class Stepper:
         self.crawl_steps = 40  # converged steps that must advance at least one base step
         self.stability = None  # stability.Stability of the last converged state, after a sliding failure
         self._unit_mass = None  # M at unit density, for snap relaxations (theory §7.11)
-        self._relaxing = False  # the step being committed ends a snap relaxation
         self.relaxations: list[dict] = []  # one record per snap relaxation that passed
         #: slide of a relaxation in base steps (None: that of the failed step); a probe knob
         self.relax_jump: float | None = None
@@ -582,7 +585,7 @@ class Stepper:
             out = solve_step(self.newton, q_pred, U, p, cs, s.aug_tol, s.max_augmentations, self.p_bar, v_fixed)
         return out, cs
 
-    def _commit(self, out: StepOutcome, cs, U, p, sliding):
+    def _commit(self, out: StepOutcome, cs, U, p, sliding, relaxed=False):
         ev = out.ev
         cs.zeta_n[:] = cs.zeta
         dt = abs(U - self.U) / self.velocity
@@ -611,7 +614,7 @@ class Stepper:
         h["dissipation"].append(ev.contact.dissipation)
         h["sliding"].append(sliding)
         h["regularized"].append(self._inertia is not None)
-        h["relaxed"].append(self._relaxing)
+        h["relaxed"].append(relaxed)
         if self.cfg.solver.store_fields:
             self.fields.append(self.model.expand(out.q, U))
         if self.on_step is not None:
@@ -770,11 +773,7 @@ class Stepper:
             self.q, self.cs = q0, cs0
             return False
         out, cs = done
-        self._relaxing = True
-        try:
-            self._commit(out, cs, U, p, True)
-        finally:
-            self._relaxing = False
+        self._commit(out, cs, U, p, True, relaxed=True)
         self.history["dissipation"][-1] += rec["friction_dissipation"]
         # the path's rate is lost in the snap: the next fallback starts from rigid sliding
         self.v = self._rigid_shift(dU=self.direction * self.velocity) - self.q
