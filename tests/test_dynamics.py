@@ -1,6 +1,7 @@
 """Inertia regularization: the Newmark step (theory §7.5) and the mass matrix."""
 
 import numpy as np
+import pytest
 import scipy.sparse as sp
 
 from tribocell.config import Config
@@ -8,18 +9,28 @@ from tribocell.model import Model
 from tribocell.solver import Inertia
 
 
-def _oscillator(omega_dt, n_steps, q0=1.0):
-    """m q'' + k q = 0 with the stepper's Newmark formulas; returns q at every step."""
+class _Ev:
+    """The residual and tangent of a one-dof spring k q, as Inertia.add expects them."""
+
+    def __init__(self, k, q):
+        self.R = k * q
+        self.K = sp.csr_matrix(np.array([[k]]))
+
+
+def _oscillator(omega_dt, n_steps, q0=1.0, damping=0.0, v_ref=0.0):
+    """m q'' + c m (q' − v_ref) + k q = 0 with the stepper's Newmark step (Inertia.add);
+    returns q at every step."""
     m, k = 1.0, 1.0
     dt = omega_dt / np.sqrt(k / m)
     one = np.array([0]), np.array([0, 1])
-    q, v, a = np.array([q0]), np.zeros(1), np.array([-k * q0 / m])
+    q, v, a = np.array([q0]), np.zeros(1), np.array([-k * q0 / m + damping * v_ref])
     out = [q[0]]
     for _ in range(n_steps):
-        inert = Inertia(np.array([m]), *one, dt, q, v, a)
-        # linear problem: R(q) = k q + m a(q) = 0 → one Newton step from q_n is exact
-        r0 = k * q + m * inert.accel(q)
-        q_new = q - r0 / (k + m / (inert.beta * dt * dt))
+        inert = Inertia(np.array([m]), *one, dt, q, v, a, damping=damping, v_ref=np.array([v_ref]))
+        # linear problem: one Newton step from q_n with the tangent of add() is exact
+        ev = _Ev(k, q)
+        inert.add(ev, q)
+        q_new = q - ev.R / ev.K.toarray()[0]
         a = inert.accel(q_new)
         v = inert.velocity(a)
         q = q_new
@@ -44,14 +55,45 @@ def test_newmark_damps_ringing_far_below_dt():
     assert np.max(np.abs(q[30:])) < 1e-3
 
 
-def test_inertia_tangent_is_derivative_of_inertial_force():
+def test_damping_follows_the_closed_form_damped_oscillator():
+    # eq. 7.6b with v_ref = 0 on a slow motion (400 steps per period), ζ = c/(2ω) = 0.1:
+    # q = e^(−ζωt) (cos ω_d t + ζ/√(1−ζ²) sin ω_d t), ω_d = ω √(1 − ζ²)
+    n, zeta = 400, 0.1
+    w_dt = 2 * np.pi / n
+    q = _oscillator(w_dt, n, damping=2 * zeta)
+    t = w_dt * np.arange(n + 1)
+    wd = np.sqrt(1 - zeta**2)
+    exact = np.exp(-zeta * t) * (np.cos(wd * t) + zeta / wd * np.sin(wd * t))
+    assert np.max(np.abs(q - exact)) < 0.01
+    # the same run undamped keeps its amplitude: the decay above is the damping's
+    assert abs(_oscillator(w_dt, n)[-1] - 1.0) < 0.02 and exact[-1] < 0.6
+
+
+def test_damping_acts_on_the_motion_relative_to_v_ref():
+    # at rest against a reference moving at v_ref, the damping is a drag c m v_ref: the
+    # spring settles at q = c m v_ref / k (the lag of theory §7.8), not at 0
+    c, v_ref = 3.0, 0.2
+    q = _oscillator(0.5, 200, q0=0.0, damping=c, v_ref=v_ref)
+    assert abs(q[-1] - c * v_ref) < 1e-9
+    # and a body that moves at v_ref, without spring or acceleration, feels no force
+    one = np.array([0]), np.array([0, 1])
+    dt, qn = 0.1, np.array([1.0])
+    inert = Inertia(np.array([1.0]), *one, dt, qn, np.array([v_ref]), np.zeros(1),
+                    damping=c, v_ref=np.array([v_ref]))
+    ev = _Ev(0.0, qn)
+    inert.add(ev, qn + v_ref * dt)
+    assert abs(ev.R[0]) < 1e-12
+
+
+@pytest.mark.parametrize("damping", [0.0, 2.3])
+def test_inertia_tangent_is_derivative_of_inertial_force(damping):
     rng = np.random.default_rng(0)
     n = 5
     A = sp.random(n, n, density=0.6, random_state=1) + sp.eye(n)
     M = sp.csr_matrix(A + A.T)
     M.sort_indices()
     inert = Inertia(M.data.copy(), M.indices, M.indptr, 0.3, rng.normal(size=n), rng.normal(size=n),
-                    rng.normal(size=n))
+                    rng.normal(size=n), damping=damping, v_ref=rng.normal(size=n))
 
     class Ev:
         def __init__(self):

@@ -118,22 +118,23 @@ def test_tiny_density_reproduces_the_quasi_static_signal():
 
 
 def test_a_crawling_slide_falls_back_then_stops_with_its_reason(monkeypatch):
-    # every step wider than 1/100 of the base step fails: the slide converges, but crawls
+    # every step wider than 1/1000 of the base step fails: the slide converges, but crawls
     advance = solver_mod.Stepper.advance
 
     def narrow(self, U, p, sliding, v_fixed=None):
         base = self.W / self.cfg.loading.steps_per_pass
-        if sliding and abs(U - self.U) > base / 100:
+        if sliding and abs(U - self.U) > base / 1000:
             return solver_mod.StepOutcome(self.q, None, 0, False, "sabotaged", [])
         return advance(self, U, p, sliding, v_fixed)
 
     monkeypatch.setattr(solver_mod.Stepper, "advance", narrow)
     r = simulate(cell(FLAT))
     assert r.status.startswith("stalled with inertia regularization")
-    assert "40 converged steps advanced less than one base step" in r.status
+    # dynamic steps may take ten times as many to resolve a snap (theory §7.8)
+    assert "400 converged steps advanced less than one base step" in r.status
     # the quasi-static crawl came first, then the regularized one: both are kept
     reg = r["regularized"][r.sliding].astype(bool)
-    assert (~reg).sum() >= 40 and reg.sum() >= 40
+    assert (~reg).sum() >= 40 and reg.sum() >= 400
 
 
 def test_a_step_that_fails_at_the_minimum_is_relaxed_to_the_quasi_static_equilibrium(monkeypatch):

@@ -190,6 +190,12 @@ class Dynamics(_Model):
     fallback_density: Positive = 1e-5
     #: sliding distance (passes) a fallback stays dynamic before quasi-static is tried again
     fallback_hold: Annotated[float, Field(gt=0, le=10)] = 0.25
+    #: ζ, damping ratio of the master's fundamental shear mode: a mass-proportional damping
+    #: of the motion relative to rigid sliding in dynamic steps (theory §7.8 eq. 7.6b); 0: off
+    damping: Annotated[float, Field(ge=0, le=100)] = 2.0
+    #: the shortest dynamic sliding step, a fraction of the base step (a snap's steps must
+    #: resolve its growth time, far below the quasi-static ``solver.min_step``)
+    min_step: Annotated[float, Field(gt=0, lt=1)] = 1e-6
 
 
 class Solver(_Model):

@@ -72,7 +72,10 @@ class Inertia:
     ρ∞ = (3/2 − γ)/(γ + ½) = 2/3 for ω dt ≫ 1, so the ringing a snap excites dies out
     within a few steps instead of
     polluting the friction signal; motions slow against dt are left nearly undamped
-    (damping ratio ≈ (γ − ½) ω dt / 2).
+    (damping ratio ≈ (γ − ½) ω dt / 2). A snap that the steps must resolve (ω dt < 1)
+    therefore rings; the damping force c M (v − v_ref) of eq. 7.6b, with v_ref the
+    velocity of rigid sliding, settles it: M a + c M (v − v_ref) is added to the
+    residual and (1 + c γ dt) M/(β dt²) to the tangent.
     """
 
     mass: np.ndarray  # M in the model's reduced CSR pattern (data array)
@@ -83,6 +86,9 @@ class Inertia:
     v_n: np.ndarray
     a_n: np.ndarray
     gamma: float = 0.7
+    #: c (1/µs) and v_ref of the damping force c M (v − v_ref) (eq. 7.6b); 0: undamped
+    damping: float = 0.0
+    v_ref: np.ndarray | None = None
 
     @property
     def beta(self) -> float:
@@ -99,9 +105,15 @@ class Inertia:
         self._M = _pattern_matrix(self.mass, self.indices, self.indptr)
 
     def add(self, ev, q):
-        ev.R += self._M @ self.accel(q)
+        a = self.accel(q)
+        f = a
+        if self.damping > 0:
+            f = a + self.damping * (self.velocity(a) - self.v_ref)
+        ev.R += self._M @ f
         if ev.K is not None:
-            ev.K.data += self.mass / (self.beta * self.dt * self.dt)
+            # d a/d q = 1/(β Δt²), d v/d q = γ/(β Δt)
+            k = 1.0 + self.damping * self.gamma * self.dt
+            ev.K.data += self.mass * (k / (self.beta * self.dt * self.dt))
 
 
 @dataclass
@@ -527,9 +539,13 @@ class Stepper:
         self.v = np.zeros(model.n)  # dq/dt, µm/µs
         self.a = np.zeros(model.n)
         self._inertia = None
+        self._damping = 0.0  # c of eq. 7.6b, 1/µs
         self.fallbacks = 0  # how often the quasi-static slide fell back to inertia
         self._ssn = None
         self.crawl_steps = 40  # converged steps that must advance at least one base step
+        #: the same in dynamic steps, which must resolve a snap: ~100 steps within a tenth
+        #: of a base step on the default composite cell (docs/verification.md §6)
+        self.crawl_steps_dynamic = 400
         self.stability = None  # stability.Stability of the last converged state, after a sliding failure
         self._unit_mass = None  # M at unit density, for snap relaxations (theory §7.11)
         self.relaxations: list[dict] = []  # one record per snap relaxation that passed
@@ -567,6 +583,22 @@ class Stepper:
         if self.dynamic:
             self._density = density_to_internal(density)
             self._mass = self.model.mass_data(self._density)
+            self._damping = self.damping_coefficient(self._density)
+
+    def damping_coefficient(self, rho: float) -> float:
+        """c (1/µs) of eq. 7.6b at the internal density ``rho``: c = 2 ζ ω₀, with
+        ω₀ = (π/2) √(G_m/ρ) / H_m the fundamental shear mode of the master layer."""
+        cfg = self.cfg
+        omega0 = 0.5 * np.pi * np.sqrt(cfg.master.shear_modulus / rho) / cfg.master.height
+        return 2.0 * cfg.dynamics.damping * omega0
+
+    def _rigid_velocity(self) -> np.ndarray:
+        """dq/dt of the master sliding rigidly at v̄ (the slave at rest): eq. 7.6b's v_ref."""
+        m = self.model
+        u = np.zeros(m.n_full)
+        d0 = m.master.dof0
+        u[d0 : d0 + m.master.n_dofs : 2] = self.direction * self.velocity
+        return m.reduce(u)
 
     def where(self) -> str:
         return f"U = {self.U:.5g} µm, V = {self.model.normal_disp(self.q):.5g} µm, p = {self.p:.4g} MPa"
@@ -674,7 +706,8 @@ class Stepper:
         if self.dynamic and sliding and dU != 0:
             m = self.model
             self._inertia = Inertia(self._mass, m.indices, m.indptr, abs(dU) / self.velocity,
-                                    self.q, self.v, self.a)
+                                    self.q, self.v, self.a, damping=self._damping,
+                                    v_ref=self._rigid_velocity() if self._damping > 0 else None)
         self.newton.inertia = self._inertia
         # eq. 7.1b: a quarter element, and never more than half the slide of the step
         lim = min(self.cfg.solver.max_correction * self._h_min, 0.5 * abs(dU))
@@ -866,7 +899,8 @@ class Stepper:
         dU = base
         U_end = self.U + distance
         sgn = np.sign(distance)
-        min_step = self.cfg.solver.min_step * base
+        min_qs = self.cfg.solver.min_step * base
+        min_dyn = dyn.min_step * base  # a snap's dynamic steps resolve its growth time
         streak = 0
         release_at = None  # U beyond which a fallback returns to quasi-static
         recent: list = []  # U of the last converged steps, to detect a crawl
@@ -895,7 +929,7 @@ class Stepper:
                     release_at = None
                     recent.clear()
                 recent.append(self.U)
-                if len(recent) > self.crawl_steps:
+                if len(recent) > (self.crawl_steps_dynamic if self.dynamic else self.crawl_steps):
                     recent.pop(0)
                     # converging, but so slowly that the run would never end: treated as
                     # a failure of the current mode (a near-jump the steps cannot follow)
@@ -906,6 +940,7 @@ class Stepper:
             else:
                 streak = 0
                 dU = 0.5 * step
+            min_step = min_dyn if self.dynamic else min_qs
             if dU >= min_step:
                 continue
             if dyn.relax and not self.dynamic and not crawl:
@@ -924,13 +959,14 @@ class Stepper:
                 self.set_dynamic(dyn.fallback_density)
                 self.fallbacks += 1
                 release_at = self.U + sgn * dyn.fallback_hold * self.W
-                dU = 16 * min_step
+                dU = 16 * min_qs
                 continue
             how = " with inertia regularization" if self.dynamic else ""
             where = f"at step {len(self.history['time'])}, {self.where()}"
             why = self._stability_clause(min_step)
             if crawl:
-                raise SolverFailure(f"stalled{how} {where}: {self.crawl_steps} converged steps advanced "
+                n = self.crawl_steps_dynamic if self.dynamic else self.crawl_steps
+                raise SolverFailure(f"stalled{how} {where}: {n} converged steps advanced "
                                     f"less than one base step ({base:.3g} µm){why}")
             raise SolverFailure(f"step cut below the minimum ({min_step:.2e} µm){how} {where}: {out.reason}{why}")
 
