@@ -1,6 +1,15 @@
 """Shared small cells: coarse enough for CI, the same physics as the defaults."""
 
-import pytest
+import os
+
+# Under pytest-xdist every worker is one process on one core: a sparse solver that
+# spawns a thread per core on top of that only oversubscribes the machine. Set before
+# MKL or OpenBLAS is loaded by any import below.
+if "PYTEST_XDIST_WORKER" in os.environ:
+    for _var in ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS"):
+        os.environ.setdefault(_var, "1")
+
+import pytest  # noqa: E402
 
 from tribocell.config import Config
 
