@@ -71,8 +71,8 @@ def test_damping_follows_the_closed_form_damped_oscillator():
 
 def test_damping_acts_on_the_motion_relative_to_v_ref():
     # at rest against a reference moving at v_ref, the damping is a drag c m v_ref: the
-    # spring settles at q = c m v_ref / k (the lag of theory §7.8), not at 0
-    c, v_ref = 3.0, 0.2
+    # spring settles at q = c m v_ref / k (the lag of theory §7.8), not at 0 (c dt < 1: no cap)
+    c, v_ref = 1.5, 0.2
     q = _oscillator(0.5, 200, q0=0.0, damping=c, v_ref=v_ref)
     assert abs(q[-1] - c * v_ref) < 1e-9
     # and a body that moves at v_ref, without spring or acceleration, feels no force
@@ -129,3 +129,15 @@ def test_mass_matrix_sums_to_body_masses():
     q = model.reduce(u)
     area = cfg.cell.width * cfg.master.height
     assert np.isclose(q @ (M @ q), rho * area, rtol=1e-10)
+
+
+
+@pytest.mark.parametrize("c", [0.0, 0.1, 10.0, 1e3])
+@pytest.mark.parametrize("omega_dt", [0.1, 1.0, 10.0])
+def test_a_damped_step_from_rest_does_not_gain_energy(c, omega_dt):
+    # a spring released from rest can only move towards zero in its first step; with
+    # c dt ≫ 1 the uncapped damping of eq. 7.6b pushed it outwards (q₁ = 1.01 at c = 1e3,
+    # ω dt = 1; 2.4 at ω dt = 10), which the cap c ≤ 1/dt prevents
+    q = _oscillator(omega_dt, 20, damping=c)
+    assert q[1] <= 1.0
+    assert np.max(np.abs(q)) <= 1.0 + 1e-12

@@ -75,7 +75,7 @@ class Inertia:
     (damping ratio ≈ (γ − ½) ω dt / 2). A snap that the steps must resolve (ω dt < 1)
     therefore rings; the damping force c M (v − v_ref) of eq. 7.6b, with v_ref the
     velocity of rigid sliding, settles it: M a + c M (v − v_ref) is added to the
-    residual and (1 + c γ dt) M/(β dt²) to the tangent.
+    residual and (1 + c γ dt) M/(β dt²) to the tangent, with c capped at 1/dt.
     """
 
     mass: np.ndarray  # M in the model's reduced CSR pattern (data array)
@@ -104,15 +104,24 @@ class Inertia:
     def __post_init__(self):
         self._M = _pattern_matrix(self.mass, self.indices, self.indptr)
 
+    @property
+    def c(self) -> float:
+        """The damping coefficient of this step: ``damping``, capped at 1/dt (eq. 7.6b).
+
+        Only motions the step resolves need it; for ω dt ≫ 1 the scheme's own dissipation
+        takes over, and a damping with c dt ≫ 1 would make v alternate from step to step."""
+        return min(self.damping, 1.0 / self.dt)
+
     def add(self, ev, q):
         a = self.accel(q)
         f = a
-        if self.damping > 0:
-            f = a + self.damping * (self.velocity(a) - self.v_ref)
+        c = self.c
+        if c > 0:
+            f = a + c * (self.velocity(a) - self.v_ref)
         ev.R += self._M @ f
         if ev.K is not None:
             # d a/d q = 1/(β Δt²), d v/d q = γ/(β Δt)
-            k = 1.0 + self.damping * self.gamma * self.dt
+            k = 1.0 + c * self.gamma * self.dt
             ev.K.data += self.mass * (k / (self.beta * self.dt * self.dt))
 
 
