@@ -609,6 +609,11 @@ class Stepper:
         u[d0 : d0 + m.master.n_dofs : 2] = self.direction * self.velocity
         return m.reduce(u)
 
+    @property
+    def _crawl_window(self) -> int:
+        """Converged steps that must advance one base step in the current mode."""
+        return self.crawl_steps_dynamic if self.dynamic else self.crawl_steps
+
     def where(self) -> str:
         return f"U = {self.U:.5g} µm, V = {self.model.normal_disp(self.q):.5g} µm, p = {self.p:.4g} MPa"
 
@@ -818,7 +823,7 @@ class Stepper:
         self._commit(out, cs, U, p, True, relaxed=True)
         self.history["dissipation"][-1] += rec["friction_dissipation"]
         # the path's rate is lost in the snap: the next fallback starts from rigid sliding
-        self.v = self._rigid_shift(dU=self.direction * self.velocity) - self.q
+        self.v = self._rigid_velocity()
         self.a = np.zeros_like(self.a)
         self._prev, self._lead = None, None
         self.relaxations.append(rec)
@@ -938,7 +943,7 @@ class Stepper:
                     release_at = None
                     recent.clear()
                 recent.append(self.U)
-                if len(recent) > (self.crawl_steps_dynamic if self.dynamic else self.crawl_steps):
+                if len(recent) > self._crawl_window:
                     recent.pop(0)
                     # converging, but so slowly that the run would never end: treated as
                     # a failure of the current mode (a near-jump the steps cannot follow)
@@ -974,8 +979,7 @@ class Stepper:
             where = f"at step {len(self.history['time'])}, {self.where()}"
             why = self._stability_clause(min_step)
             if crawl:
-                n = self.crawl_steps_dynamic if self.dynamic else self.crawl_steps
-                raise SolverFailure(f"stalled{how} {where}: {n} converged steps advanced "
+                raise SolverFailure(f"stalled{how} {where}: {self._crawl_window} converged steps advanced "
                                     f"less than one base step ({base:.3g} µm){why}")
             raise SolverFailure(f"step cut below the minimum ({min_step:.2e} µm){how} {where}: {out.reason}{why}")
 
