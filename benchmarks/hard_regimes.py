@@ -4,7 +4,8 @@ The box: μ up to 0.5, MR from 1e-4 to 1e2, p̄ from 0.05 to 2 MPa, G_s from 0.5
 100 MPa, with a particle near the surface. Each case takes one parameter to one end of
 its range, the others at the base (the default cell with a particle, unless ``--base``
 or ``--set`` say otherwise). The table prints, per case, whether the run completed, how
-many steps needed inertia regularization or a snap relaxation (theory §7.11), the wall
+many steps needed inertia regularization or a snap relaxation (theory §7.11), how many
+the semi-smooth Newton solved (``--set solver.contact_solver=auto``, theory §7.9), the wall
 time, AFC/P2P and, for a run that stopped while sliding, the stability verdict of its
 last state (theory §7.10: snap, stick-slip snap or numerical failure).
 
@@ -76,24 +77,25 @@ def main(argv=None):
     rows = []
     cases = corner_cases() if args.corners else CASES
     w = max(len(label) for label, _ in cases)
-    print(f"{'case':<{w}} {'completed':>9} {'regularized':>11} {'relaxed':>7} {'wall s':>8} {'AFC':>9} "
-          f"{'P2P':>9} {'failure':>10}  status")
+    print(f"{'case':<{w}} {'completed':>9} {'regularized':>11} {'relaxed':>7} {'semi-smooth':>11} {'wall s':>8} "
+          f"{'AFC':>9} {'P2P':>9} {'failure':>10}  status")
     for label, over in cases:
         if args.only and label not in args.only:
             continue
         try:
             cfg = base.with_overrides(over)
         except ConfigError as err:  # e.g. a particle the case's geometry rejects
-            print(f"{label:<{w}} {'invalid':>9} {'':>11} {'':>7} {'':>8} {'':>9} {'':>9} {'':>10}  {err}")
+            print(f"{label:<{w}} {'invalid':>9} {'':>11} {'':>7} {'':>11} {'':>8} {'':>9} {'':>9} {'':>10}  {err}")
             continue
         t0 = time.perf_counter()
         r = simulate(cfg)
         s = summarize(r)
         n_reg = int(r.steps["regularized"].sum())
         n_rel = int(r.steps["relaxed"].sum())
+        n_ssn = int(r.timings.get("n_semismooth_steps", 0))  # contact_solver "auto" (theory §7.9)
         row = (label, r.converged, n_reg, time.perf_counter() - t0, s["afc"], s["p2p"], r.status, n_rel)
         rows.append(row)
-        print(f"{label:<{w}} {'yes' if r.converged else 'no':>9} {n_reg:>11d} {n_rel:>7d} {row[3]:8.1f} "
+        print(f"{label:<{w}} {'yes' if r.converged else 'no':>9} {n_reg:>11d} {n_rel:>7d} {n_ssn:>11d} {row[3]:8.1f} "
               f"{s['afc']:9.5f} {s['p2p']:9.5f} {_verdict(r):>10}  {r.status[:100]}", flush=True)
     done = sum(r[1] for r in rows)
     print(f"\n{done}/{len(rows)} completed, {sum(r[2] for r in rows)} regularized and "

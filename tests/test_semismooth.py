@@ -71,7 +71,7 @@ def test_bordered_jacobian_matches_finite_differences(sliding_state):
 
 def test_semismooth_and_uzawa_reach_the_same_signal():
     base = cell(GENTLE, loading__passes=0.5)
-    uz = simulate(base)
+    uz = simulate(base.with_overrides({"solver.contact_solver": "uzawa"}))
     ss = simulate(base.with_overrides({"solver.contact_solver": "semismooth"}))
     assert uz.converged and ss.converged
     # both satisfy the constraints to aug_tol (1e-4 of p̄): the MFC agrees far better
@@ -79,3 +79,24 @@ def test_semismooth_and_uzawa_reach_the_same_signal():
         a = np.interp(t, uz["t_over_T"][uz.sliding], uz["mfc"][uz.sliding])
         b = np.interp(t, ss["t_over_T"][ss.sliding], ss["mfc"][ss.sliding])
         assert abs(a - b) < 1e-5, t
+
+
+def test_auto_solves_with_the_semismooth_newton_where_uzawa_fails():
+    """``contact_solver = "auto"`` (theory §7.9): a sliding step whose Uzawa attempts all
+    fail is solved by the semi-smooth Newton instead of being cut back, and the signal is
+    that of plain Uzawa. Uzawa is crippled to two augmentations so that it fails often."""
+    base = cell(GENTLE, loading__passes=0.25)
+    plain = simulate(base.with_overrides({"solver.contact_solver": "uzawa"}))
+    auto = simulate(base.with_overrides({"solver.max_augmentations": 2, "solver.contact_solver": "auto"}))
+    assert plain.converged and auto.converged
+    assert auto.timings.get("n_semismooth_steps", 0) > 0
+    assert "n_semismooth_steps" not in plain.timings
+    # compared at the slides both runs stepped on, not interpolated (the MFC curves more
+    # than 1e-5 between steps). While parts of the interface stick the MFC depends on the
+    # step sequence (frictional history, 2.8e-5 here); in full slip it does not.
+    ta, tb = np.round(plain["t_over_T"][plain.sliding], 9), np.round(auto["t_over_T"][auto.sliding], 9)
+    common, ia, ib = np.intersect1d(ta, tb, return_indices=True)
+    assert len(common) >= 4 and common[-1] == 0.25
+    diff = np.abs(plain["mfc"][plain.sliding][ia] - auto["mfc"][auto.sliding][ib])
+    assert np.max(diff) < 1e-4
+    assert diff[-1] < 1e-8

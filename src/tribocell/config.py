@@ -221,8 +221,9 @@ class Solver(_Model):
     store_fields: bool = False  # keep the displacement field of the steps (snapshots, VTK)
     snapshot_every: Count = 1  # with store_fields: every k-th step goes to result.nc (and the last)
     #: "uzawa": Newton with fixed multipliers, then update them; "semismooth": one Newton
-    #: loop with the multipliers as unknowns (Alart–Curnier), theory §7.3 and §7.9
-    contact_solver: Literal["uzawa", "semismooth"] = "uzawa"
+    #: loop with the multipliers as unknowns (Alart–Curnier), theory §7.3 and §7.9;
+    #: "auto": Uzawa, and the semi-smooth Newton where Uzawa fails in a sliding step
+    contact_solver: Literal["uzawa", "semismooth", "auto"] = "uzawa"
 
 
 class Config(_Model):

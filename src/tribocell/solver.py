@@ -534,6 +534,7 @@ class Stepper:
         self.p = 0.0
         self._prev = None  # (q, load parameter increment) of the previous step
         self._lead: str | None = None  # kind of predictor that solved the last sliding step
+        self._lead_solver = "uzawa"  # contact solver that solved it (contact_solver "auto")
         self.history: dict[str, list] = {k: [] for k in (
             "time", "t_over_T", "slide", "normal_disp", "fx", "fy", "mfc", "newton_iterations",
             "contact_fraction", "pressure", "dissipation", "regularized", "relaxed", "sliding")}
@@ -614,16 +615,31 @@ class Stepper:
         """Converged steps that must advance one base step in the current mode."""
         return self.crawl_steps_dynamic if self.dynamic else self.crawl_steps
 
+    def _contact_solvers(self, sliding: bool) -> tuple[str, ...]:
+        """The contact solvers a step tries, in order (theory §7.9). ``"auto"``: Uzawa from
+        every predictor, then the semi-smooth Newton from the leading one, in sliding steps;
+        the semi-smooth Newton first (from the leading predictor) after it solved the last
+        sliding step."""
+        cs = self.cfg.solver.contact_solver
+        if cs != "auto":
+            return (cs,)
+        if not sliding:
+            return ("uzawa",)
+        # the one that solved the last sliding step goes first (like the predictors, §7.6)
+        return ("semismooth", "uzawa") if self._lead_solver == "semismooth" else ("uzawa", "semismooth")
+
     def where(self) -> str:
         return f"U = {self.U:.5g} µm, V = {self.model.normal_disp(self.q):.5g} µm, p = {self.p:.4g} MPa"
 
     # ------------------------------------------------------------ one step
-    def _attempt(self, q_pred, U, p, v_fixed, multipliers=None):
+    def _attempt(self, q_pred, U, p, v_fixed, multipliers=None, contact_solver=None):
+        """One solve of the step from ``q_pred`` on a copy of the contact state, with
+        ``contact_solver`` (None: the first of :meth:`_contact_solvers`)."""
         cs = self.cs.copy()
         if multipliers is not None:  # the predictor brings its own multiplier estimates
             cs.lam_bar[:], cs.t_bar[:] = multipliers
         s = self.cfg.solver
-        if s.contact_solver == "semismooth":
+        if (contact_solver or self._contact_solvers(False)[0]) == "semismooth":
             if self._ssn is None or self._ssn.newton is not self.newton:
                 self._ssn = SemiSmooth(self.newton)
             out = self._ssn.solve(q_pred, U, p, cs, s.aug_tol, self.p_bar, v_fixed)
@@ -729,17 +745,23 @@ class Stepper:
         c = self.cfg.solver.damping
         self.newton.damping = c * self.p_bar if sliding and c > 0 else None
         try:
-            for kind, q_pred, mult in preds:
-                # the transported predictor is near the solution: its corrections are limited
-                self.newton.max_correction = lim if kind == "transported" and lim > 0 else None
-                out, cs = self._attempt(q_pred, U, p, v_fixed is not None, mult)
-                if out.converged:
-                    q_old = self.q
-                    self._commit(out, cs, U, p, sliding)
-                    self._prev = (q_old, key if v_fixed is None else 0.0, sliding)
-                    if sliding:
-                        self._lead = kind
-                    return out
+            solvers = self._contact_solvers(sliding)
+            for solver in solvers:
+                # the alternate solver starts from the predictor that leads (theory §7.9)
+                for kind, q_pred, mult in (preds if solver == "uzawa" or len(solvers) == 1 else preds[:1]):
+                    # the transported predictor is near the solution: its corrections are limited
+                    self.newton.max_correction = lim if kind == "transported" and lim > 0 else None
+                    out, cs = self._attempt(q_pred, U, p, v_fixed is not None, mult, solver)
+                    if out.converged:
+                        q_old = self.q
+                        self._commit(out, cs, U, p, sliding)
+                        self._prev = (q_old, key if v_fixed is None else 0.0, sliding)
+                        if sliding:
+                            self._lead, self._lead_solver = kind, solver
+                        if solver == "semismooth":
+                            t = self.newton.timings
+                            t["n_semismooth_steps"] = t.get("n_semismooth_steps", 0) + 1
+                        return out
         finally:
             self.newton.inertia = None
             self.newton.damping = None
