@@ -579,7 +579,7 @@ class Stepper:
         self.newton = Newton(model, self.newton.tol, self.newton.max_iter, self.newton.force_scale,
                              timings=self.newton.timings)
         self._prev = None
-        self._lead = None
+        self._lead, self._lead_solver = None, "uzawa"
         self.v, self.a = np.zeros(model.n), np.zeros(model.n)
         self._unit_mass = None
         if self.dynamic:
@@ -847,7 +847,7 @@ class Stepper:
         # the path's rate is lost in the snap: the next fallback starts from rigid sliding
         self.v = self._rigid_velocity()
         self.a = np.zeros_like(self.a)
-        self._prev, self._lead = None, None
+        self._prev, self._lead, self._lead_solver = None, None, "uzawa"
         self.relaxations.append(rec)
         return True
 
