@@ -747,8 +747,10 @@ class Stepper:
         try:
             solvers = self._contact_solvers(sliding)
             for solver in solvers:
-                # the alternate solver starts from the predictor that leads (theory §7.9)
-                for kind, q_pred, mult in (preds if solver == "uzawa" or len(solvers) == 1 else preds[:1]):
+                # Uzawa tries every predictor; the semi-smooth Newton, where it is one of
+                # two, only the one that leads (theory §7.9)
+                tries = preds[:1] if solver == "semismooth" and len(solvers) > 1 else preds
+                for kind, q_pred, mult in tries:
                     # the transported predictor is near the solution: its corrections are limited
                     self.newton.max_correction = lim if kind == "transported" and lim > 0 else None
                     out, cs = self._attempt(q_pred, U, p, v_fixed is not None, mult, solver)
