@@ -26,6 +26,7 @@ import time
 from tribocell.config import ConfigError, load_config
 from tribocell.signal import summarize
 from tribocell.simulate import simulate
+from tribocell.solver import NEAR_INVERSION
 
 #: (label, overrides) — each one end of one range of the box
 CASES = [
@@ -56,11 +57,14 @@ def corner_cases():
 
 
 def _verdict(r) -> str:
-    """The stability verdict of a sliding failure (theory §7.10): snap, stick-slip, numerical."""
-    st = r.diagnostics.get("stability")
-    if r.converged or st is None:
+    """The verdict of a failure (theory §7.10): collapse (a state near inversion), else the
+    stability verdict of a sliding failure: snap, stick-slip, numerical."""
+    if r.converged:
         return "-"
-    return st.kind
+    comp, st = r.diagnostics.get("compression"), r.diagnostics.get("stability")
+    if comp is not None and comp.det_f < NEAR_INVERSION:
+        return "collapse"
+    return "-" if st is None else st.kind
 
 
 def main(argv=None):

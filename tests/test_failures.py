@@ -1,5 +1,7 @@
 """Robust stepping (issue 4): inertia fallback, provoked failures and their diagnostics."""
 
+import re
+
 import numpy as np
 import pytest
 from conftest import FLAT, GENTLE, cell
@@ -81,6 +83,43 @@ def test_real_kernel_reports_inverted_elements():
     u[model.top_y] = -3 * model.cfg.master.height  # the top row pushed below the bottom
     with pytest.raises(solver_mod._Invalid, match="element inversion"):
         newton._eval(model.reduce(u), 0.0, 0.0, cs)
+
+
+def test_compression_finds_the_smallest_det_f_in_closed_form():
+    """A flat master compressed by u_y = c η (η = 0 at its contact surface, 1 at its top;
+    linear in η, so in the spline space) has F_yy = 1 + c/H and det F = 1 + c/H at every
+    point; the undeformed slave keeps det F = 1."""
+    cfg = cell(FLAT).resolve()
+    model = Model(cfg, top="rigid")
+    by = model.master.mesh.by
+    eta = np.linspace(0.0, 1.0, 4 * by.n_functions)
+    coef = np.linalg.lstsq(by.dense(eta), eta, rcond=None)[0]  # Σ_b N_b(η) coef_b = η
+    c = -0.6 * cfg.master.height
+    u = np.zeros(model.n_full)
+    d0, n_xi = model.master.dof0, model.master.mesh.n_xi
+    u[d0 + 1 : d0 + model.master.n_dofs : 2] = c * np.repeat(coef, n_xi)
+    comp = model.compression(model.reduce(u), 0.0)
+    assert comp.part == "master"
+    assert comp.det_f == pytest.approx(1 + c / cfg.master.height, rel=1e-9)
+    assert comp.elsewhere == pytest.approx(1.0, abs=1e-12)
+
+
+def test_a_collapsing_near_void_says_so():
+    """A near-void particle (MR = 1e-4) close under the master's surface, pressed at
+    p̄ = 2 MPa = 3.2 G_m: the cavity closes, its walls fold, and the ramp stops. The
+    message says that the last converged state is near inversion in the particle, while
+    the matrix around it stays far from inversion."""
+    r = simulate(cell(GENTLE, **{"master.particle.vf": 0.25, "master.particle.shift": 2.5,
+                                 "master.particle.mr": 1e-4, "interface.mu": 0.0,
+                                 "loading.pressure": 2.0, "slave.shear_modulus": 0.5}))
+    assert not r.converged
+    assert "near inversion" in r.status and "in a particle of the master" in r.status, r.status
+    assert "closing cavity" in r.status
+    det_f, elsewhere = (float(x) for x in
+                        re.search(r"det F = (\S+) .*elsewhere ≥ (\S+)\)", r.status).groups())
+    assert det_f < solver_mod.NEAR_INVERSION < 0.5 < elsewhere
+    comp = r.diagnostics["compression"]  # the numbers of the message, kept with the result
+    assert comp.part == "particle" and comp.det_f == pytest.approx(det_f, rel=1e-2)
 
 
 def test_fallback_passes_a_quasi_static_failure_and_marks_its_steps(monkeypatch, track_dynamic):

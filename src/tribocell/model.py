@@ -57,6 +57,21 @@ class Evaluation:
     energy: float
 
 
+@dataclass
+class Compression:
+    """The most compressed quadrature point of a state (:meth:`Model.compression`)."""
+
+    det_f: float  # smallest det F
+    part: str  # "slave", "master" (its matrix) or "particle"
+    where: tuple[float, float]  # reference position, µm
+    elsewhere: float  # smallest det F in the other parts
+
+    def describe(self) -> str:
+        part = {"slave": "the slave", "master": "the master", "particle": "a particle of the master"}[self.part]
+        return (f"det F = {self.det_f:.3g} in {part} at ({self.where[0]:.3g}, {self.where[1]:.3g}) µm "
+                f"(elsewhere ≥ {self.elsewhere:.3g})")
+
+
 def body_maps(cfg) -> tuple[BodyMap, BodyMap]:
     """(slave, master) exact maps of a resolved config (textures as in SPEC §2)."""
     W = cfg.cell.width
@@ -84,10 +99,13 @@ class Model:
             from .phase import phase_fn as particle_phase  # theory §10
 
             phase_fn = particle_phase(cfg)
+        self.particle_fraction = None  # (n_el, n_q) of the master, where it has particles
         if phase_fn is not None:  # heterogeneous master: moduli (and material ids) per point
-            self.master.Kq, self.master.Gq, *ids = phase_fn(master_mesh)
-            if ids:
-                self.master.model = ids[0]
+            self.master.Kq, self.master.Gq, *extra = phase_fn(master_mesh)
+            if extra:
+                self.master.model = extra[0]
+            if len(extra) > 1:
+                self.particle_fraction = extra[1]
         self.n_full = self.slave.n_dofs + self.master.n_dofs
         h_m = self.W / cfg.master.elements[1]
         G_m = cfg.master.shear_modulus
@@ -208,6 +226,29 @@ class Model:
         if self.v_dof is not None:
             return float(q[self.v_dof])
         return float(np.mean(q[self.eq[self.top_y]]))
+
+    def compression(self, q: np.ndarray, U: float) -> Compression:
+        """The smallest det F at the quadrature points of the state (q, U) and where it is
+        (docs/theory.md §7.10, the compression clause of a failure)."""
+        u = self.expand(q, U)
+        parts = {}
+        for name, body in (("slave", self.slave), ("master", self.master)):
+            mesh = body.mesh
+            ue = u[body.dof0 : body.dof0 + body.n_dofs].reshape(-1, 2)[mesh.conn]  # (n_el, n_loc, 2)
+            F = np.eye(2) + np.einsum("eai,eqaj->eqij", ue, mesh.dNdX)
+            J = F[..., 0, 0] * F[..., 1, 1] - F[..., 0, 1] * F[..., 1, 0]
+            if name == "master" and self.particle_fraction is not None:
+                inside = self.particle_fraction >= 0.5
+                parts["particle"] = (J[inside], mesh.Xq[inside])
+                J, X = J[~inside], mesh.Xq[~inside]
+            else:
+                X = mesh.Xq.reshape(-1, 2)
+            parts[name] = (J.ravel(), X.reshape(-1, 2))
+        mins = {k: (float(J.min()), X[np.argmin(J)]) for k, (J, X) in parts.items() if J.size}
+        part = min(mins, key=lambda k: mins[k][0])
+        others = [v[0] for k, v in mins.items() if k != part]
+        return Compression(mins[part][0], part, tuple(float(x) for x in mins[part][1]),
+                           min(others) if others else float("nan"))
 
     def initial_state(self) -> ContactState:
         return self.contact.initial_state()

@@ -221,12 +221,13 @@ def master_phase(cfg, master_map=None, n_gauss: int | None = None) -> Phase:
 
 
 def phase_fn(cfg):
-    """``Model``'s hook: mesh → (Kq, Gq, model_q) for the particles of ``cfg``."""
+    """``Model``'s hook: mesh → (Kq, Gq, model_q, fraction) for the particles of ``cfg``
+    (fraction: the particle fraction of each quadrature tile)."""
     m = cfg.master
 
     def fn(mesh):
         n_gauss = math.isqrt(mesh.wdet.shape[1])
         ph = master_phase(cfg, mesh.map, n_gauss)
-        return ph.moduli(m.bulk_ratio * m.shear_modulus, m.shear_modulus, MODELS[m.material])
+        return (*ph.moduli(m.bulk_ratio * m.shear_modulus, m.shear_modulus, MODELS[m.material]), ph.fraction)
 
     return fn

@@ -64,4 +64,5 @@ def simulate(config: Config | None = None, progress: bool = False, threads: int 
     return Result(config=cfg, steps=steps, sliding=np.asarray(h["sliding"], bool), status=status,
                   wall_seconds=time.perf_counter() - t0, timings=timings, snapshots=snapshots,
                   diagnostics={"last_residuals": stepper.residuals, "stability": stepper.stability,
+                               "compression": stepper.compression,
                                "relaxations": stepper.relaxations})

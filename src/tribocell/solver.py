@@ -19,6 +19,13 @@ from .model import Evaluation, Model
 from .spline import periodic_shift
 
 
+#: det F below which a failure message calls the last converged state near inversion
+#: (theory §7.10): 90 % of the volume gone. At the 2 MPa end of SPEC §5's pressures the
+#: default cell's matrix reaches 0.47 under the slave's peak (0.365 beside an MR = 8
+#: particle); a near-void particle closing goes below it
+NEAR_INVERSION = 0.1
+
+
 class SolverFailure(RuntimeError):
     """A step could not be converged; ``reason`` says why and where."""
 
@@ -557,6 +564,7 @@ class Stepper:
         #: of a base step on the default composite cell (docs/verification.md §6)
         self.crawl_steps_dynamic = 400
         self.stability = None  # stability.Stability of the last converged state, after a sliding failure
+        self.compression = None  # model.Compression of the last converged state, after a failure
         self._unit_mass = None  # M at unit density, for snap relaxations (theory §7.11)
         self.relaxations: list[dict] = []  # one record per snap relaxation that passed
         #: slide of a relaxation in base steps (None: that of the failed step); a probe knob
@@ -904,7 +912,8 @@ class Stepper:
             else:
                 dfrac *= 0.5
                 if dfrac < min_frac:
-                    raise SolverFailure(f"step cut below the minimum at {self.where()}: {out.reason}")
+                    raise SolverFailure(f"step cut below the minimum at {self.where()}: {out.reason}"
+                                        f"{self._compression_clause()}")
 
     def base_step(self, steps_per_pass: int) -> float:
         """µm, the sliding base step (theory §7.4 eq. 7.2b): the longest step not longer than
@@ -1001,11 +1010,23 @@ class Stepper:
                 continue
             how = " with inertia regularization" if self.dynamic else ""
             where = f"at step {len(self.history['time'])}, {self.where()}"
-            why = self._stability_clause(min_step)
+            why = self._compression_clause() + self._stability_clause(min_step)
             if crawl:
                 raise SolverFailure(f"stalled{how} {where}: {self._crawl_window} converged steps advanced "
                                     f"less than one base step ({base:.3g} µm){why}")
             raise SolverFailure(f"step cut below the minimum ({min_step:.2e} µm){how} {where}: {out.reason}{why}")
+
+    def _compression_clause(self) -> str:
+        """'; <near inversion at …>' where the last converged state has a quadrature point
+        with det F below :data:`NEAR_INVERSION` (theory §7.10), or ''; kept in :attr:`compression`."""
+        c = self.compression = self.model.compression(self.q, self.U)
+        if not c.det_f < NEAR_INVERSION:
+            return ""
+        why = "; the last converged state is near inversion: " + c.describe()
+        if c.part == "particle":
+            why += (": the particle is collapsing, as a near-void does under this pressure; "
+                    "the model has no contact between the walls of a closing cavity")
+        return why
 
     def _stability_clause(self, min_step: float) -> str:
         """'; <snap or numerical failure>' for a sliding failure (theory §7.10), or ''.
