@@ -81,15 +81,28 @@ def test_semismooth_and_uzawa_reach_the_same_signal():
         assert abs(a - b) < 1e-5, t
 
 
-def test_auto_solves_with_the_semismooth_newton_where_uzawa_fails():
+def test_auto_solves_with_the_semismooth_newton_where_uzawa_fails(monkeypatch):
     """``contact_solver = "auto"`` (theory §7.9): a sliding step whose Uzawa attempts all
     fail is solved by the semi-smooth Newton instead of being cut back, and the signal is
-    that of plain Uzawa. Uzawa is crippled to two augmentations so that it fails often."""
+    that of plain Uzawa. Uzawa is crippled to two augmentations so that it fails often.
+    A semi-smooth attempt after Uzawa's stops within ``solver.alternate_iterations``."""
     base = cell(GENTLE, loading__passes=0.25)
     plain = simulate(base.with_overrides({"solver.contact_solver": "uzawa"}))
-    auto = simulate(base.with_overrides({"solver.max_augmentations": 2, "solver.contact_solver": "auto"}))
+    solve, attempts = SemiSmooth.solve, []
+
+    def spy(self, *a, max_iter=None, **k):
+        out = solve(self, *a, max_iter=max_iter, **k)
+        attempts.append((max_iter, out.iterations, out.converged))
+        return out
+
+    monkeypatch.setattr(SemiSmooth, "solve", spy)
+    auto = simulate(base.with_overrides({"solver.max_augmentations": 2, "solver.contact_solver": "auto",
+                                         "solver.alternate_iterations": 6}))
     assert plain.converged and auto.converged
     assert auto.timings.get("n_semismooth_steps", 0) > 0
+    budgeted = [(n, ok) for m, n, ok in attempts if m is not None]
+    assert budgeted and all(m == 6 for m, _, _ in attempts if m is not None)
+    assert all(n <= 6 for n, _ in budgeted)
     assert "n_semismooth_steps" not in plain.timings
     # compared at the slides both runs stepped on, not interpolated (the MFC curves more
     # than 1e-5 between steps). While parts of the interface stick the MFC depends on the

@@ -223,7 +223,10 @@ class Solver(_Model):
     #: "uzawa": Newton with fixed multipliers, then update them; "semismooth": one Newton
     #: loop with the multipliers as unknowns (Alart–Curnier), theory §7.3 and §7.9;
     #: "auto": Uzawa, and the semi-smooth Newton where Uzawa fails in a sliding step
-    contact_solver: Literal["uzawa", "semismooth", "auto"] = "uzawa"
+    contact_solver: Literal["uzawa", "semismooth", "auto"] = "auto"
+    #: "auto": iterations of a semi-smooth attempt after Uzawa's have failed (theory §7.9);
+    #: short, so that a marginal attempt is not decided at round-off
+    alternate_iterations: Count = 8
 
 
 class Config(_Model):

@@ -460,8 +460,11 @@ class SemiSmooth:
         J.sort_indices()
         return J
 
-    def solve(self, q0, U, p, cs, aug_tol, p_ref, v_fixed=False) -> StepOutcome:
+    def solve(self, q0, U, p, cs, aug_tol, p_ref, v_fixed=False, max_iter=None) -> StepOutcome:
+        """Solve the step from ``q0`` in at most ``max_iter`` iterations (None: the
+        Newton's ``max_iter``)."""
         nw = self.newton
+        max_iter = max_iter or nw.max_iter
         self.aug_tol = aug_tol
         W = nw.model.W
         nA = self.nA
@@ -476,7 +479,7 @@ class SemiSmooth:
         lam, t = cs.lam_bar.copy(), cs.t_bar.copy()
         CN, CT, r = self._residual(ev, lam, t, p_ref, W)
         res = [r]
-        for it in range(1, nw.max_iter + 1):
+        for it in range(1, max_iter + 1):
             if r <= 1.0:
                 return StepOutcome(q, ev, it - 1, True, "", [res])
             if it >= nw.stall_after and r > nw.stall_residual / nw.tol:
@@ -640,9 +643,10 @@ class Stepper:
         return f"U = {self.U:.5g} µm, V = {self.model.normal_disp(self.q):.5g} µm, p = {self.p:.4g} MPa"
 
     # ------------------------------------------------------------ one step
-    def _attempt(self, q_pred, U, p, v_fixed, multipliers=None, contact_solver=None):
+    def _attempt(self, q_pred, U, p, v_fixed, multipliers=None, contact_solver=None, max_iter=None):
         """One solve of the step from ``q_pred`` on a copy of the contact state, with
-        ``contact_solver`` (None: the first of :meth:`_contact_solvers`)."""
+        ``contact_solver`` (None: the first of :meth:`_contact_solvers`); ``max_iter``
+        bounds a semi-smooth solve."""
         cs = self.cs.copy()
         if multipliers is not None:  # the predictor brings its own multiplier estimates
             cs.lam_bar[:], cs.t_bar[:] = multipliers
@@ -650,7 +654,7 @@ class Stepper:
         if (contact_solver or self._contact_solvers(False)[0]) == "semismooth":
             if self._ssn is None or self._ssn.newton is not self.newton:
                 self._ssn = SemiSmooth(self.newton)
-            out = self._ssn.solve(q_pred, U, p, cs, s.aug_tol, self.p_bar, v_fixed)
+            out = self._ssn.solve(q_pred, U, p, cs, s.aug_tol, self.p_bar, v_fixed, max_iter=max_iter)
         else:
             out = solve_step(self.newton, q_pred, U, p, cs, s.aug_tol, s.max_augmentations, self.p_bar, v_fixed)
         return out, cs
@@ -758,10 +762,13 @@ class Stepper:
                 # Uzawa tries every predictor; the semi-smooth Newton, where it is one of
                 # two, only the one that leads (theory §7.9)
                 tries = preds[:1] if solver == "semismooth" and len(solvers) > 1 else preds
+                # the semi-smooth Newton after Uzawa gets a short budget (theory §7.9)
+                alternate = solver == "semismooth" and solvers[0] == "uzawa"
+                budget = self.cfg.solver.alternate_iterations if alternate else None
                 for kind, q_pred, mult in tries:
                     # the transported predictor is near the solution: its corrections are limited
                     self.newton.max_correction = lim if kind == "transported" and lim > 0 else None
-                    out, cs = self._attempt(q_pred, U, p, v_fixed is not None, mult, solver)
+                    out, cs = self._attempt(q_pred, U, p, v_fixed is not None, mult, solver, budget)
                     if out.converged:
                         q_old = self.q
                         self._commit(out, cs, U, p, sliding)
