@@ -5,9 +5,10 @@ The box: μ up to 0.5, MR from 1e-4 to 1e2, p̄ from 0.05 to 2 MPa, G_s from 0.5
 its range, the others at the base (the default cell with a particle, unless ``--base``
 or ``--set`` say otherwise). The table prints, per case, whether the run completed, how
 many steps needed inertia regularization or a snap relaxation (theory §7.11), how many
-the semi-smooth Newton solved (``--set solver.contact_solver=auto``, theory §7.9), the wall
-time, AFC/P2P and, for a run that stopped while sliding, the stability verdict of its
-last state (theory §7.10: snap, stick-slip snap or numerical failure).
+the semi-smooth Newton solved (``solver.contact_solver = "auto"``, the default, theory §7.9),
+the wall time, AFC/P2P and, for a run that stopped, its verdict (theory §7.10: collapse,
+a state near inversion; else for a sliding failure the stability of its last state:
+snap, stick-slip snap or numerical failure).
 
     python benchmarks/hard_regimes.py                          # default cell, 3 passes
     python benchmarks/hard_regimes.py --corners ...            # the 16 corners of the box
@@ -97,13 +98,13 @@ def main(argv=None):
         n_reg = int(r.steps["regularized"].sum())
         n_rel = int(r.steps["relaxed"].sum())
         n_ssn = int(r.timings.get("n_semismooth_steps", 0))  # contact_solver "auto" (theory §7.9)
-        row = (label, r.converged, n_reg, time.perf_counter() - t0, s["afc"], s["p2p"], r.status, n_rel)
+        row = (label, r.converged, n_reg, time.perf_counter() - t0, s["afc"], s["p2p"], r.status, n_rel, n_ssn)
         rows.append(row)
         print(f"{label:<{w}} {'yes' if r.converged else 'no':>9} {n_reg:>11d} {n_rel:>7d} {n_ssn:>11d} {row[3]:8.1f} "
               f"{s['afc']:9.5f} {s['p2p']:9.5f} {_verdict(r):>10}  {r.status[:100]}", flush=True)
     done = sum(r[1] for r in rows)
-    print(f"\n{done}/{len(rows)} completed, {sum(r[2] for r in rows)} regularized and "
-          f"{sum(r[7] for r in rows)} relaxed steps in all")
+    print(f"\n{done}/{len(rows)} completed, {sum(r[2] for r in rows)} regularized, "
+          f"{sum(r[7] for r in rows)} relaxed and {sum(r[8] for r in rows)} semi-smooth steps in all")
 
 
 if __name__ == "__main__":
