@@ -120,7 +120,7 @@ def fake_simulate(monkeypatch):
     """Replace the numerical core by a fake module, whether or not it exists yet."""
     calls = []
 
-    def simulate(config, progress=True):
+    def simulate(config, progress=True, **checkpointing):
         calls.append((config, progress))
         status = "converged" if config.interface.mu < 0.25 else "Newton did not converge"
         return fake_result(config, status=status)

@@ -21,13 +21,25 @@ class _InputError(Exception):
 
 
 def _run(args: argparse.Namespace) -> int:
-    config = load_config(args.config, args.set).resolve()
-    out = Path(args.out) if args.out else Path("runs") / (Path(args.config).stem if args.config else "default")
+    from .checkpoint import CHECKPOINT_FILE, load_checkpoint
+
+    ck = None
+    if args.resume:
+        ck = load_checkpoint(args.resume)
+        # the checkpoint's own config with the --set overrides, unless a CONFIG is given
+        config = (load_config(args.config, args.set) if args.config else ck.config.with_overrides(args.set)).resolve()
+        ck.check(config)
+        out = Path(args.out) if args.out else ck.path.parent
+        print(f"resuming {str(ck.path)!r} at t/T = {abs(ck.slide) / config.cell.width:.4g} "
+              f"({ck.n_steps} steps; it said: {ck.meta['status']})")
+    else:
+        config = load_config(args.config, args.set).resolve()
+        out = Path(args.out) if args.out else Path("runs") / (Path(args.config).stem if args.config else "default")
 
     from .simulate import simulate  # the numerical core, loaded only when needed
     from .store import summary_dict, write_result
 
-    result = simulate(config, progress=not args.quiet)
+    result = simulate(config, progress=not args.quiet, checkpoint=out / CHECKPOINT_FILE, resume=ck)
     write_result(result, out)
     s = summary_dict(result)
     fmt = lambda x: "n/a (no steady steps)" if x is None else f"{x:.6g}"  # noqa: E731
@@ -259,12 +271,17 @@ def build_parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
 
     run = sub.add_parser("run", help="simulate one cell", description="Simulate one unit cell "
-                         "and write result.nc, summary.json and mfc.png.")
+                         "and write result.nc, summary.json, mfc.png and checkpoint.npz (the state to "
+                         "resume from).")
     run.add_argument("config", nargs="?", metavar="CONFIG", help="TOML config (default: the default cell)")
     run.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                      help="override one config key (dotted path, TOML value), e.g. interface.mu=0.2; repeatable")
     run.add_argument("--out", metavar="DIR", help="output directory (default: runs/<config name or 'default'>)")
     run.add_argument("--quiet", action="store_true", help="no progress bar")
+    run.add_argument("--resume", metavar="DIR",
+                     help="go on from the checkpoint.npz of this run directory (or that file), with its "
+                          "config and the --set overrides (e.g. a larger loading.passes, other solver "
+                          "settings); writes into DIR unless --out is given")
     run.set_defaults(func=_run)
 
     plot = sub.add_parser("plot", help="plot a result", description="Plot a run's result.")

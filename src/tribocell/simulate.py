@@ -7,45 +7,96 @@
 from __future__ import annotations
 
 import time
+import warnings
+from pathlib import Path
 
 import numpy as np
 from threadpoolctl import threadpool_limits
 
+from .checkpoint import Checkpoint, load_checkpoint, save_checkpoint
 from .config import Config
 from .model import Model
 from .result import STEP_FIELDS, Result
 from .solver import SolverFailure, Stepper
 
 
-def simulate(config: Config | None = None, progress: bool = False, threads: int = 1) -> Result:
+def simulate(config: Config | None = None, progress: bool = False, threads: int = 1,
+             checkpoint: str | Path | None = None, checkpoint_seconds: float = 60.0,
+             resume: str | Path | Checkpoint | None = None) -> Result:
     """Run one unit cell through pressure loading and sliding; never loses what converged.
 
     ``progress`` shows a bar over the sliding passes. BLAS/MKL threads are pinned to
     ``threads`` (one is fastest at these sizes). A run that stops early returns the
     steps converged so far with ``status`` saying why.
+
+    ``checkpoint``: a file the run's state is saved to (:mod:`tribocell.checkpoint`)
+    after the ramp, every ``checkpoint_seconds`` while it slides, and at its end.
+    ``resume``: a checkpoint (file, run directory or :class:`Checkpoint`) to go on from,
+    with ``config`` (None: the checkpoint's own) up to its ``loading.passes``; it is
+    checked against the checkpoint (:class:`~tribocell.config.ConfigError`) before
+    anything is computed. The returned result holds every step, the checkpoint's too.
     """
+    ck = None
+    if resume is not None:
+        ck = resume if isinstance(resume, Checkpoint) else load_checkpoint(resume)
+        config = config or ck.config
     cfg = (config or Config()).resolve()
+    if ck is not None:
+        ck.check(cfg)
     t0 = time.perf_counter()
+    wall0 = ck.meta["wall_seconds"] if ck is not None else 0.0
     bar = None
+    slid = False  # past the ramp: a state worth a checkpoint
+    last_save = [time.perf_counter()]
+
+    def save(status="running"):
+        last_save[0] = time.perf_counter()
+        try:
+            save_checkpoint(stepper, checkpoint, wall0 + time.perf_counter() - t0, status)
+        except OSError as exc:  # the run goes on; its result is still returned and written
+            warnings.warn(f"could not write the checkpoint {str(checkpoint)!r}: {exc}", stacklevel=2)
+
+    def periodic():
+        if time.perf_counter() - last_save[0] >= checkpoint_seconds:
+            save()
+
     with threadpool_limits(limits=threads):
-        model = Model(cfg, top="rigid")
+        model = Model(cfg, top="rigid" if ck is None else cfg.loading.top)
         stepper = Stepper(model, cfg)
         status = "converged"
         try:
-            stepper.approach()
-            stepper.ramp(cfg.loading.ramp_steps)
-            if cfg.loading.top == "traction":
-                stepper.switch_model(Model(cfg, top="traction"))
-                stepper.equilibrate()
+            loop = None
+            if ck is None:
+                stepper.approach()
+                stepper.ramp(cfg.loading.ramp_steps)
+                if cfg.loading.top == "traction":
+                    stepper.switch_model(Model(cfg, top="traction"))
+                    stepper.equilibrate()
+                stepper.set_dynamic(cfg.dynamics.density)  # None: quasi-static (fallback aside)
+            else:
+                loop = ck.restore(stepper)
+                # inside a fallback, it goes on (unless a density is given for the whole run)
+                in_fallback = (loop is not None and loop.release_at is not None
+                               and cfg.dynamics.density is None and cfg.dynamics.fallback)
+                if cfg.dynamics.density is not None:
+                    stepper.set_dynamic(cfg.dynamics.density)
+                elif in_fallback:
+                    stepper.set_dynamic(cfg.dynamics.fallback_density)
+                if loop is not None and not in_fallback:
+                    loop.release_at = None
+            slid = True
+            if checkpoint is not None:
+                save()
             if progress:
                 from tqdm.auto import tqdm
 
-                bar = tqdm(total=float(cfg.loading.passes), unit="pass", desc="sliding",
+                bar = tqdm(total=float(cfg.loading.passes), initial=abs(stepper.U) / cfg.cell.width,
+                           unit="pass", desc="sliding",
                            bar_format="{l_bar}{bar}| {n:.2f}/{total:g} passes [{elapsed}<{remaining}]")
             tick = (lambda d: bar.update(d)) if bar is not None else None
-            distance = cfg.loading.direction * cfg.loading.passes * cfg.cell.width
-            stepper.set_dynamic(cfg.dynamics.density)  # None: quasi-static (fallback aside)
-            stepper.slide(distance, cfg.loading.steps_per_pass, progress=tick)
+            distance = cfg.loading.direction * cfg.loading.passes * cfg.cell.width - stepper.U
+            stepper.slide(distance, cfg.loading.steps_per_pass, progress=tick, loop=loop,
+                          checkpoint=periodic if checkpoint is not None else None)
         except SolverFailure as err:
             status = err.reason
         except KeyboardInterrupt:
@@ -53,6 +104,8 @@ def simulate(config: Config | None = None, progress: bool = False, threads: int 
         finally:
             if bar is not None:
                 bar.close()
+            if checkpoint is not None and slid:
+                save(status)
     h = stepper.history
     steps = {k: np.asarray(h[k], float) for k in STEP_FIELDS}
     steps["newton_iterations"] = steps["newton_iterations"].astype(int)
@@ -62,7 +115,7 @@ def simulate(config: Config | None = None, progress: bool = False, threads: int 
     timings.update(stepper.newton.timings)
     snapshots = {"u": np.asarray(stepper.fields)} if stepper.fields else {}
     return Result(config=cfg, steps=steps, sliding=np.asarray(h["sliding"], bool), status=status,
-                  wall_seconds=time.perf_counter() - t0, timings=timings, snapshots=snapshots,
+                  wall_seconds=wall0 + time.perf_counter() - t0, timings=timings, snapshots=snapshots,
                   diagnostics={"last_residuals": stepper.residuals, "stability": stepper.stability,
                                "compression": stepper.compression,
                                "relaxations": stepper.relaxations})

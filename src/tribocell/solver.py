@@ -523,6 +523,17 @@ class SemiSmooth:
                            f"(scaled residual {r:.2e} > 1)", [res])
 
 
+@dataclass
+class SlideLoop:
+    """The step control of :meth:`Stepper.slide`, kept between steps (and in a checkpoint)."""
+
+    base: float  # µm, the base step (theory eq. 7.2b)
+    dU: float  # µm, the next step
+    streak: int = 0  # converged steps since the last growth of dU
+    release_at: float | None = None  # U beyond which a fallback returns to quasi-static
+    recent: list = field(default_factory=list)  # U of the last converged steps, to detect a crawl
+
+
 class Stepper:
     """Drives a :class:`Model` through approach, pressure ramp and sliding.
 
@@ -570,6 +581,8 @@ class Stepper:
         self.compression = None  # model.Compression of the last converged state, after a failure
         self._unit_mass = None  # M at unit density, for snap relaxations (theory §7.11)
         self.relaxations: list[dict] = []  # one record per snap relaxation that passed
+        self.loop: SlideLoop | None = None  # step control of the slide (a checkpoint keeps it)
+        self.density: float | None = None  # kg/m³ of the inertia regularization, None: off
         #: slide of a relaxation in base steps (None: that of the failed step); a probe knob
         self.relax_jump: float | None = None
 
@@ -601,6 +614,7 @@ class Stepper:
         from .units import density_to_internal
 
         self.dynamic = density is not None
+        self.density = density
         if self.dynamic:
             self._density = density_to_internal(density)
             self._mass = self.model.mass_data(self._density)
@@ -938,7 +952,8 @@ class Stepper:
             return (n // steps_per_pass) * h
         return h / -(-steps_per_pass // n)
 
-    def slide(self, distance: float, steps_per_pass: int, progress=None):
+    def slide(self, distance: float, steps_per_pass: int, progress=None, loop: SlideLoop | None = None,
+              checkpoint=None):
         """Slide the top by ``distance`` (signed) at constant pressure, with step control.
 
         Where even the minimum step fails quasi-statically, the snap is first relaxed at
@@ -947,55 +962,62 @@ class Stepper:
         from the last converged state (``dynamics.fallback_density``) for
         ``dynamics.fallback_hold`` passes, then tries quasi-static again (theory §7.8). A
         given ``dynamics.density`` is used throughout.
+
+        The step control lives in :attr:`loop` (a :class:`SlideLoop`), so that a
+        checkpoint can hold it and a resumed slide goes on exactly where it stopped
+        (``loop``: the restored state; None starts at the base step). ``checkpoint`` is
+        called before every step, where state, history and step control agree.
         """
         dyn = self.cfg.dynamics
         base = self.base_step(steps_per_pass)
-        dU = base
+        if loop is None or loop.base != base:
+            loop = SlideLoop(base=base, dU=base, release_at=None if loop is None else loop.release_at,
+                             recent=[] if loop is None else loop.recent)
+        self.loop = L = loop
         U_end = self.U + distance
         sgn = np.sign(distance)
         min_qs = self.cfg.solver.min_step * base
         min_dyn = dyn.min_step * base  # a snap's dynamic steps resolve its growth time
-        streak = 0
-        release_at = None  # U beyond which a fallback returns to quasi-static
-        recent: list = []  # U of the last converged steps, to detect a crawl
         while sgn * (U_end - self.U) > 1e-12 * self.W:
+            if checkpoint is not None:
+                checkpoint()
             # never past the next grid point U = j·base: after a cut-back the steps land
             # on the element grid again, where the transported predictor is exact
             j = sgn * self.U / base
             to_grid = (np.floor(j + 1e-9) + 1.0 - j) * base
-            step = min(dU, abs(U_end - self.U), to_grid)
+            step = min(L.dU, abs(U_end - self.U), to_grid)
             U_prev = self.U
             out = self.advance(self.U + sgn * step, self.p, True)
             crawl = False
             if out.converged:
                 if progress is not None:
                     progress(abs(self.U - U_prev) / self.W)
-                streak += 1
-                if streak >= 2 and dU < base:
-                    dU = min(2 * dU, base)
-                    streak = 0
-                if not self.dynamic and dU < base and to_grid - step < 1e-9 * base:
+                L.streak += 1
+                if L.streak >= 2 and L.dU < base:
+                    L.dU = min(2 * L.dU, base)
+                    L.streak = 0
+                if not self.dynamic and L.dU < base and to_grid - step < 1e-9 * base:
                     # on the grid the transported predictor is exact in steady sliding:
                     # try the whole base step again (theory §7.4)
-                    dU, streak = base, 0
-                if release_at is not None and sgn * (self.U - release_at) >= 0:
+                    L.dU, L.streak = base, 0
+                if L.release_at is not None and sgn * (self.U - L.release_at) >= 0:
                     self.set_dynamic(None)
-                    release_at = None
-                    recent.clear()
-                recent.append(self.U)
-                if len(recent) > self._crawl_window:
-                    recent.pop(0)
+                    L.release_at = None
+                    L.recent.clear()
+                L.recent.append(self.U)
+                if len(L.recent) > self._crawl_window:
+                    L.recent.pop(0)
                     # converging, but so slowly that the run would never end: treated as
                     # a failure of the current mode (a near-jump the steps cannot follow)
-                    crawl = abs(recent[-1] - recent[0]) < base
+                    crawl = abs(L.recent[-1] - L.recent[0]) < base
                 if not crawl:
                     continue
-                dU = 0.0
+                L.dU = 0.0
             else:
-                streak = 0
-                dU = 0.5 * step
+                L.streak = 0
+                L.dU = 0.5 * step
             min_step = min_dyn if self.dynamic else min_qs
-            if dU >= min_step:
+            if L.dU >= min_step:
                 continue
             if dyn.relax and not self.dynamic and not crawl:
                 # a snap: pass it at the slide of the step that failed (theory §7.11);
@@ -1005,15 +1027,15 @@ class Stepper:
                 if self.relax(self.U + sgn * jump, self.p):
                     if progress is not None:
                         progress(abs(self.U - U_prev) / self.W)
-                    recent.append(self.U)
-                    dU, streak = base, 0
+                    L.recent.append(self.U)
+                    L.dU, L.streak = base, 0
                     continue
-            recent.clear()
+            L.recent.clear()
             if dyn.fallback and not self.dynamic:
                 self.set_dynamic(dyn.fallback_density)
                 self.fallbacks += 1
-                release_at = self.U + sgn * dyn.fallback_hold * self.W
-                dU = 16 * min_qs
+                L.release_at = self.U + sgn * dyn.fallback_hold * self.W
+                L.dU = 16 * min_qs
                 continue
             how = " with inertia regularization" if self.dynamic else ""
             where = f"at step {len(self.history['time'])}, {self.where()}"

@@ -25,10 +25,13 @@ an extended) study skips the cases already finished and two studies that share a
 share its result. A case is written into ``.partial/`` first and renamed into place
 with a ``done`` marker written last: a killed worker or Ctrl-C never leaves a case
 looking finished. A case whose task raised (or whose worker died) gets a
-``failed.json`` with the reason; it is retried by the next run of the study.
+``failed.json`` with the reason; it is retried by the next run of the study. While a
+case runs, its state is checkpointed in ``.checkpoints/`` (:mod:`tribocell.checkpoint`),
+so that the retry of a case whose worker was killed (a cluster job's wall-time limit,
+say) or that was interrupted goes on from where it stopped instead of starting over.
 
 The sweep directory holds: one run directory per case (``result.nc``,
-``summary.json``, ``mfc.png``, ``config.toml``, ``done``), ``study.toml`` (the study,
+``summary.json``, ``mfc.png``, ``checkpoint.npz``, ``config.toml``, ``done``), ``study.toml`` (the study,
 self-contained, with ``base.toml``), ``manifest.json`` (case → directory) and
 ``study.nc``.
 """
@@ -66,6 +69,7 @@ DONE_FILE = "done"
 FAILED_FILE = "failed.json"
 CASE_CONFIG_FILE = "config.toml"
 PARTIAL_DIR = ".partial"
+CHECKPOINT_DIR = ".checkpoints"  # the state of cases that run or were stopped (not wiped)
 KEY_LENGTH = 12
 
 _TOP_KEYS = ("base", "description", "set", "grid", "cases", "superpose")
@@ -300,19 +304,32 @@ def _table(data: Mapping[str, Any], name: str) -> dict[str, Any]:
 # --- one case (runs on a worker) ---------------------------------------------------
 
 
-def run_case(config: Config, case_dir: Path) -> dict:
+def run_case(config: Config, case_dir: Path, checkpoint: Path | None = None) -> dict:
     """The default task: simulate one case and write its run directory.
 
     A run interrupted by Ctrl-C (simulate turns that into a status) is an error here,
-    so that it is never published as a finished case.
+    so that it is never published as a finished case. With ``checkpoint`` (a file) the
+    run saves its state there as it goes and, when it finds one from an attempt that
+    was killed or interrupted, resumes from it (a checkpoint of another config or
+    version is ignored); the finished case takes the checkpoint into its directory.
     """
+    from .checkpoint import CHECKPOINT_FILE, load_checkpoint
     from .simulate import simulate
     from .store import summary_dict, write_result
 
-    result = simulate(config, progress=False, threads=1)
+    ck = None
+    if checkpoint is not None and Path(checkpoint).is_file():
+        try:
+            ck = load_checkpoint(checkpoint)
+            ck.check(config)
+        except ConfigError:
+            ck = None
+    result = simulate(config, progress=False, threads=1, checkpoint=checkpoint, resume=ck)
     if result.status.startswith("interrupted"):
         raise KeyboardInterrupt(result.status)
     write_result(result, case_dir)
+    if checkpoint is not None and Path(checkpoint).is_file():
+        os.replace(checkpoint, Path(case_dir) / CHECKPOINT_FILE)
     return summary_dict(result)
 
 
@@ -332,7 +349,11 @@ def _execute(runner: Callable[[Config, Path], dict], config_toml: str, out_dir: 
     t0 = time.perf_counter()
     try:
         config = Config.from_toml(config_toml)
-        summary = runner(config, tmp)
+        if runner is run_case:  # a killed attempt left its state here: the next one resumes
+            (out / CHECKPOINT_DIR).mkdir(exist_ok=True)
+            summary = run_case(config, tmp, checkpoint=out / CHECKPOINT_DIR / f"{key}.npz")
+        else:
+            summary = runner(config, tmp)
         (tmp / CASE_CONFIG_FILE).write_text(config_toml, encoding="utf-8")
         marker = {"key": key, "summary": summary, "host": os.uname().nodename, "pid": os.getpid(),
                   "task_seconds": time.perf_counter() - t0}

@@ -1,0 +1,114 @@
+"""Checkpoints: a stopped run resumes where it stopped and repeats the uninterrupted run."""
+
+import numpy as np
+import pytest
+
+from conftest import GENTLE, cell
+from tribocell.checkpoint import CHECKPOINT_FILE, load_checkpoint
+from tribocell.cli import main
+from tribocell.config import ConfigError
+from tribocell.signal import summarize
+from tribocell.simulate import simulate
+from tribocell.solver import Stepper
+from tribocell.store import read_result
+from tribocell.study import run_case
+
+#: a soft particle under a bilateral texture at 2 MPa and μ 0.3: the slide cuts its step
+#: back to 1/16 of the base step and grows it again (25 sliding steps for 10 base steps)
+HARD = {"interface.mu": 0.3, "master.texture.rms": 0.04, "master.particle.mr": 0.25,
+        "loading.pressure": 2.0}
+
+
+@pytest.fixture(scope="module")
+def uninterrupted():
+    return simulate(cell(GENTLE, **HARD))
+
+
+def interrupt_at(monkeypatch, n):
+    """Ctrl-C in the n-th sliding attempt (as a user or a scheduler would stop a run)."""
+    orig, calls = Stepper.advance, [0]
+
+    def advance(self, U, p, sliding, v_fixed=None):
+        if sliding:
+            calls[0] += 1
+            if calls[0] == n:
+                raise KeyboardInterrupt
+        return orig(self, U, p, sliding, v_fixed)
+
+    monkeypatch.setattr(Stepper, "advance", advance)
+
+
+def assert_same_run(steps, ref):
+    # the same steps and Newton iterations; the signal to round-off (the resumed run's
+    # linear solver starts afresh)
+    np.testing.assert_array_equal(steps["slide"], ref.steps["slide"])
+    np.testing.assert_array_equal(steps["newton_iterations"], ref.steps["newton_iterations"])
+    for k in ("mfc", "fx", "fy", "normal_disp", "dissipation"):
+        np.testing.assert_allclose(steps[k], ref.steps[k], rtol=1e-11, atol=1e-13, err_msg=k)
+
+
+def test_an_interrupted_run_resumed_from_its_checkpoint_repeats_the_uninterrupted_run(
+        uninterrupted, tmp_path, monkeypatch):
+    ref = uninterrupted
+    assert ref.converged
+    du = np.diff(ref.steps["slide"][ref.sliding])
+    assert du.min() < 0.2 * du.max()  # the slide does cut its steps back: the step control matters
+    cfg = cell(GENTLE, **HARD)
+    path = tmp_path / CHECKPOINT_FILE
+    interrupt_at(monkeypatch, 12)  # inside the cut-back stretch, half-way through a regrowth
+    stopped = simulate(cfg, checkpoint=path)
+    monkeypatch.undo()
+    assert stopped.status.startswith("interrupted")
+    ck = load_checkpoint(path)
+    assert ck.n_steps == stopped.n_steps < ref.n_steps
+    assert ck.meta["status"] == stopped.status
+    loop = ck.meta["loop"]
+    assert loop["dU"] < loop["base"] and loop["streak"] == 1  # stopped with the step cut back
+    resumed = simulate(resume=path)
+    assert resumed.converged
+    assert_same_run(resumed.steps, ref)
+    assert resumed.wall_seconds > stopped.wall_seconds  # wall time adds up over the pieces
+
+
+def test_the_cli_extends_a_finished_run_and_refuses_a_changed_cell(uninterrupted, tmp_path, capsys):
+    ref = uninterrupted
+    out = tmp_path / "run"
+    sets = [a for k, v in {**GENTLE, **HARD}.items() for a in ("--set", f"{k}={v}")]
+    # 0.5 passes end on the step grid (4 base steps), so the longer run takes the same steps
+    assert main(["run", *sets, "--set", "loading.passes=0.5", "--out", str(out), "--quiet"]) == 0
+    first = load_checkpoint(out)
+    assert first.meta["status"] == "converged" and abs(first.slide) == pytest.approx(0.5 * 10.0)
+
+    # a changed physical key, or fewer passes than already slid: refused before any computation
+    for bad, key in (("interface.mu=0.2", "interface.mu"), ("master.elements=[8, 18]", "master.elements"),
+                     ("loading.passes=0.4", "loading.passes")):
+        assert main(["run", "--resume", str(out), "--set", bad, "--quiet"]) == 1
+        assert key in capsys.readouterr().err
+    assert load_checkpoint(out).n_steps == first.n_steps
+
+    assert main(["run", "--resume", str(out), "--set", "loading.passes=1.25", "--quiet"]) == 0
+    ds = read_result(out)
+    assert ds.attrs["status"] == "converged"
+    assert_same_run({k: ds[k].values for k in ref.steps}, ref)
+    # the steady window and AFC follow the resumed run's 1.25 passes
+    assert ds.attrs["afc"] == pytest.approx(summarize(ref)["afc"], rel=1e-10)
+
+
+def test_a_sweep_case_whose_attempt_was_stopped_resumes_on_the_retry(uninterrupted, tmp_path, monkeypatch):
+    cfg = cell(GENTLE, **HARD)
+    ck = tmp_path / "checkpoints" / "case.npz"
+    interrupt_at(monkeypatch, 29)
+    with pytest.raises(KeyboardInterrupt):
+        run_case(cfg, tmp_path / "attempt1", checkpoint=ck)
+    monkeypatch.undo()
+    n_stopped = load_checkpoint(ck).n_steps
+    assert 0 < n_stopped < uninterrupted.n_steps
+    # a stale checkpoint of another cell is not resumed (the retry starts over) ...
+    with pytest.raises(ConfigError):
+        load_checkpoint(ck).check(cell(GENTLE, **{**HARD, "interface.mu": 0.2}))
+    # ... this one is: the retry repeats the uninterrupted run and keeps the checkpoint
+    summary = run_case(cfg, tmp_path / "attempt2", checkpoint=ck)
+    assert summary["converged"] and summary["n_steps"] == uninterrupted.n_steps
+    assert not ck.exists() and (tmp_path / "attempt2" / CHECKPOINT_FILE).is_file()
+    ds = read_result(tmp_path / "attempt2")
+    assert_same_run({k: ds[k].values for k in uninterrupted.steps}, uninterrupted)
