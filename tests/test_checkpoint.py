@@ -1,5 +1,11 @@
 """Checkpoints: a stopped run resumes where it stopped and repeats the uninterrupted run."""
 
+import json
+import signal
+import subprocess
+import sys
+import time
+
 import numpy as np
 import pytest
 
@@ -112,3 +118,23 @@ def test_a_sweep_case_whose_attempt_was_stopped_resumes_on_the_retry(uninterrupt
     assert not ck.exists() and (tmp_path / "attempt2" / CHECKPOINT_FILE).is_file()
     ds = read_result(tmp_path / "attempt2")
     assert_same_run({k: ds[k].values for k in uninterrupted.steps}, uninterrupted)
+
+
+def test_sigterm_stops_a_cli_run_with_its_steps_and_checkpoint_written(tmp_path):
+    """A cluster scheduler's wall-time limit sends SIGTERM: the run must end as after
+    Ctrl-C (exit code 2, status says why, result and checkpoint written), not vanish."""
+    out = tmp_path / "run"
+    sets = [a for k, v in {**GENTLE, **HARD}.items() for a in ("--set", f"{k}={v}")]
+    proc = subprocess.Popen([sys.executable, "-m", "tribocell.cli", "run", *sets, "--out", str(out), "--quiet"],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    ck = out / CHECKPOINT_FILE
+    t0 = time.monotonic()
+    while not ck.is_file() and proc.poll() is None and time.monotonic() - t0 < 300:
+        time.sleep(0.05)  # the first checkpoint: the ramp is done, the slide begins
+    proc.send_signal(signal.SIGTERM)
+    stdout, stderr = proc.communicate(timeout=300)
+    assert proc.returncode == 2, stderr
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["status"].startswith("interrupted by SIGTERM at U = ")
+    assert load_checkpoint(out).meta["status"] == summary["status"]
+    assert read_result(out).sizes["step"] == summary["n_steps"] == load_checkpoint(out).n_steps

@@ -13,9 +13,9 @@ run where the shorter one ended on the step grid (a whole number of base steps);
 otherwise its last step was clipped to the end, and the steps after it differ.
 
 What a resumed run may change (:data:`RESUMABLE`): the sliding distance, the step
-control, the solver's tolerances and budgets, and the inertia regularization. Anything
-that defines the cell or its discretization must match, or the saved state would not
-belong to it.
+control, the solver's tolerances, budgets and penalties, and the inertia
+regularization. Anything that defines the cell or its discretization must match, or
+the saved state would not belong to it.
 """
 
 from __future__ import annotations
@@ -41,6 +41,7 @@ RESUMABLE = (
     "solver.steps_per_pass", "solver.newton_tol", "solver.max_newton", "solver.aug_tol",
     "solver.max_augmentations", "solver.min_step", "solver.max_correction", "solver.damping",
     "solver.contact_solver", "solver.alternate_iterations", "solver.snapshot_every",
+    "solver.penalty", "solver.penalty_tangent",  # the augmented Lagrangian's solution does not depend on them
 )
 
 _BOOL_FIELDS = ("sliding", "regularized", "relaxed")
@@ -123,8 +124,8 @@ class Checkpoint:
             raise ConfigError(
                 f"cannot resume from {str(self.path)!r}: the config differs in a key that defines the cell "
                 f"or its discretization:\n{lines}\nA resumed run may change only loading.passes, "
-                "loading.steps_per_pass, dynamics.* and the solver's tolerances, budgets and "
-                "contact_solver; start a new run for anything else.")
+                "loading.steps_per_pass, dynamics.* and the solver's tolerances, budgets, penalties "
+                "and contact_solver; start a new run for anything else.")
         done = abs(self.slide) / cfg.cell.width
         if cfg.loading.passes < done - 1e-9:
             raise ConfigError(f"loading.passes: {cfg.loading.passes:g} is below the {done:.6g} passes the "

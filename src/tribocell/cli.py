@@ -7,6 +7,7 @@ Exit codes: 0 done (run converged), 1 bad input (message on stderr, no traceback
 from __future__ import annotations
 
 import argparse
+import signal
 import sys
 from pathlib import Path
 
@@ -18,6 +19,10 @@ PLOT_KINDS = ("signal", "scan", "snapshot", "animation")
 
 class _InputError(Exception):
     """Bad user input: reported on stderr with exit code 1."""
+
+
+def _terminate(signum, frame):
+    raise KeyboardInterrupt(f"by {signal.Signals(signum).name}")
 
 
 def _run(args: argparse.Namespace) -> int:
@@ -39,7 +44,13 @@ def _run(args: argparse.Namespace) -> int:
     from .simulate import simulate  # the numerical core, loaded only when needed
     from .store import summary_dict, write_result
 
-    result = simulate(config, progress=not args.quiet, checkpoint=out / CHECKPOINT_FILE, resume=ck)
+    # a scheduler's SIGTERM (wall-time limit, scancel) stops the run like Ctrl-C: the steps
+    # so far and the checkpoint are written, and the exit code is 2
+    previous = signal.signal(signal.SIGTERM, _terminate)
+    try:
+        result = simulate(config, progress=not args.quiet, checkpoint=out / CHECKPOINT_FILE, resume=ck)
+    finally:
+        signal.signal(signal.SIGTERM, previous)
     write_result(result, out)
     s = summary_dict(result)
     fmt = lambda x: "n/a (no steady steps)" if x is None else f"{x:.6g}"  # noqa: E731

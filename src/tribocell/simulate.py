@@ -99,8 +99,8 @@ def simulate(config: Config | None = None, progress: bool = False, threads: int 
                           checkpoint=periodic if checkpoint is not None else None)
         except SolverFailure as err:
             status = err.reason
-        except KeyboardInterrupt:
-            status = f"interrupted by the user at {stepper.where()}"
+        except KeyboardInterrupt as exc:  # Ctrl-C, or a signal the CLI turns into one (SIGTERM)
+            status = f"interrupted {exc or 'by the user'} at {stepper.where()}"
         finally:
             if bar is not None:
                 bar.close()
