@@ -8,7 +8,7 @@ control of the slide (:class:`~tribocell.solver.SlideLoop`), the predictor memor
 the counters. A resumed run (``simulate(config, resume=path)``, ``tribocell run
 --resume DIR``) goes on from there as the uninterrupted run would have: the same steps
 and Newton iterations, and the signal to round-off (the linear solver starts afresh;
-1e-13 relative measured). A run extended by more ``loading.passes`` repeats the longer
+MFC by 6e-16 measured). A run extended by more ``loading.passes`` repeats the longer
 run where the shorter one ended on the step grid (a whole number of base steps);
 otherwise its last step was clipped to the end, and the steps after it differ.
 
