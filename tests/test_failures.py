@@ -104,6 +104,38 @@ def test_compression_finds_the_smallest_det_f_in_closed_form():
     assert comp.elsewhere == pytest.approx(1.0, abs=1e-12)
 
 
+def test_contact_reports_the_gap_at_every_contact_point_in_closed_form():
+    """Flat on flat, the master translated rigidly by (0.3 µm, −δ) from touching: every
+    contact point is δ deep, at its reference x shifted by 0.3 µm."""
+    cfg = cell(FLAT).resolve()
+    model = Model(cfg, top="rigid")
+    cs = model.initial_state()
+    u = np.zeros(model.n_full)
+    d0, nd = model.master.dof0, model.master.n_dofs
+    delta = 0.01
+    u[d0 : d0 + nd : 2] = 0.3
+    u[d0 + 1 : d0 + nd : 2] = -delta
+    ev = model.contact.evaluate(u, cs, want_matrix=False)
+    np.testing.assert_allclose(ev.point_gap, -delta, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(np.sort(ev.point_x - 0.3), np.sort(model.contact.A0[:, 0]), rtol=0, atol=1e-12)
+
+
+def test_a_master_too_coarse_for_the_slave_peak_is_pierced_and_says_so():
+    """Three master elements across the steep default slave, one contact point each: the
+    peak meets the master between the points' mortar supports, and the approach would
+    go on pushing the master onto it with the weighted gaps all open. The converged
+    states are rejected once a point is a quarter element deep, and the run stops
+    with that reason."""
+    r = simulate(cell({}, **{"master.elements": [4, 3], "slave.elements": [4, 6], "solver.contact_points": 1,
+                             "loading.passes": 0.5, "loading.ramp_steps": 4}))
+    assert not r.converged and r.n_steps > 0
+    assert r.status.startswith("approach failed") and "pierces the master's contact surface" in r.status, r.status
+    depth = float(re.search(r"a point (\S+) µm deep", r.status).group(1))
+    h = min(1.0 / 3, 0.6 / 4)
+    assert 0.999 * solver_mod.PIERCING * h < depth < 1.5 * solver_mod.PIERCING * h  # (3 digits printed)
+    assert r.timings["n_pierced"] > 0
+
+
 def test_a_collapsing_near_void_says_so():
     """A near-void particle (MR = 1e-4) close under the master's surface, pressed at
     p̄ = 2 MPa = 3.2 G_m: the cavity closes, its walls fold, and the ramp stops. The

@@ -63,6 +63,10 @@ class ContactEval:
     #: with the matrix: nodal gradients (n_A, n_c) of g_A, s_A, κ_A, of the friction
     #: direction Σ W Y, and ∂t_A/∂u, for the semi-smooth Newton (theory §7.9)
     grads: dict | None = None
+    #: (n_q,) the gap at each contact point and its x (µm): the mortar constraints act on
+    #: the weighted gaps g_A, these show what happens between them (theory §5.2)
+    point_gap: np.ndarray | None = None
+    point_x: np.ndarray | None = None
 
     @property
     def dissipation(self) -> float:
@@ -264,4 +268,4 @@ class Contact:
             hidx = (ldof[:, :, None] * n_c + ldof[:, None, :]).ravel()
             K += np.bincount(hidx, weights=Hq.ravel(), minlength=n_c * n_c).reshape(n_c, n_c)
             grads = {"g": Gg, "s": Gs, "k": Gk, "Y": GY, "t": Gt, "sgn": sgn}
-        return ContactEval(f, K, lam, t, g_A, s_A, k_A, active, stick, self.m, grads)
+        return ContactEval(f, K, lam, t, g_A, s_A, k_A, active, stick, self.m, grads, gq, a[:, 0])

@@ -24,6 +24,12 @@ from .spline import periodic_shift
 #: default cell's matrix reaches 0.47 under the slave's peak (0.365 beside an MR = 8
 #: particle); a near-void particle closing goes below it
 NEAR_INVERSION = 0.1
+#: a converged state whose contact points penetrate the slave deeper than this fraction
+#: of the master's smallest element is rejected (theory §7.4): the mortar constraints
+#: hold the weighted gaps, and where the master's surface elements are stretched far
+#: enough, the slave's peak passes between the points. Measured on the default cell
+#: with the MR 8 particle: 1.2e-3 µm (0.09 h) just before such a piercing, 0.54 µm after
+PIERCING = 0.25
 
 
 class SolverFailure(RuntimeError):
@@ -783,6 +789,10 @@ class Stepper:
                     # the transported predictor is near the solution: its corrections are limited
                     self.newton.max_correction = lim if kind == "transported" and lim > 0 else None
                     out, cs = self._attempt(q_pred, U, p, v_fixed is not None, mult, solver, budget)
+                    if out.converged and (pierced := self._pierced(out.ev)):
+                        t = self.newton.timings
+                        t["n_pierced"] = t.get("n_pierced", 0) + 1
+                        out = StepOutcome(out.q, out.ev, out.iterations, False, pierced, out.residuals)
                     if out.converged:
                         q_old = self.q
                         self._commit(out, cs, U, p, sliding)
@@ -1044,6 +1054,21 @@ class Stepper:
                 raise SolverFailure(f"stalled{how} {where}: {self._crawl_window} converged steps advanced "
                                     f"less than one base step ({base:.3g} µm){why}")
             raise SolverFailure(f"step cut below the minimum ({min_step:.2e} µm){how} {where}: {out.reason}{why}")
+
+    def _pierced(self, ev: Evaluation) -> str:
+        """Why a converged ``ev`` is no solution: the slave pierces the master's surface
+        between its contact points (:data:`PIERCING`); '' where it does not."""
+        c = ev.contact
+        if c.point_gap is None or c.point_gap.size == 0:
+            return ""
+        i = int(np.argmin(c.point_gap))
+        depth, h = -float(c.point_gap[i]), self._h_min
+        if depth <= PIERCING * h:
+            return ""
+        return (f"the slave pierces the master's contact surface between its contact points: a point "
+                f"{depth:.3g} µm deep at x = {c.point_x[i] % self.W:.4g} µm (limit {PIERCING:g} of the smallest "
+                f"master element, {PIERCING * h:.3g} µm) while the weighted gaps hold; the master's surface "
+                "elements are stretched further than its contact points resolve")
 
     def _compression_clause(self) -> str:
         """'; <near inversion at …>' where the last converged state has a quadrature point
