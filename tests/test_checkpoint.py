@@ -27,7 +27,8 @@ HARD = {"interface.mu": 0.3, "master.texture.rms": 0.04, "master.particle.mr": 0
 
 @pytest.fixture(scope="module")
 def uninterrupted():
-    return simulate(cell(GENTLE, **HARD))
+    # with the fields of every step (they do not change the computation)
+    return simulate(cell(GENTLE, **HARD, **{"solver.store_fields": True}))
 
 
 def interrupt_at(monkeypatch, n):
@@ -98,6 +99,11 @@ def test_the_cli_extends_a_finished_run_and_refuses_a_changed_cell(uninterrupted
     assert_same_run({k: ds[k].values for k in ref.steps}, ref)
     # the steady window and AFC follow the resumed run's 1.25 passes
     assert ds.attrs["afc"] == pytest.approx(summarize(ref)["afc"], rel=1e-10)
+
+    # no stored fields, but the checkpoint holds the last state: a snapshot draws it
+    assert main(["plot", str(out), "--kind", "snapshot"]) == 0
+    assert "the last step" in capsys.readouterr().out and (out / "snapshot.png").is_file()
+    np.testing.assert_allclose(load_checkpoint(out).last_field(), ref.snapshots["u"][-1], rtol=0, atol=1e-10)
 
 
 def test_a_sweep_case_whose_attempt_was_stopped_resumes_on_the_retry(uninterrupted, tmp_path, monkeypatch):

@@ -131,6 +131,14 @@ class Checkpoint:
             raise ConfigError(f"loading.passes: {cfg.loading.passes:g} is below the {done:.6g} passes the "
                               f"checkpoint {str(self.path)!r} has slid; give loading.passes >= {done:.6g}")
 
+    def last_field(self) -> np.ndarray:
+        """The full displacement vector (control points of both bodies, the layout of
+        ``result.nc``'s ``snapshot_u``) of the saved state: its last converged step."""
+        from .model import Model
+
+        cfg = self.config.resolve()
+        return Model(cfg, top=cfg.loading.top).expand(self.arrays["q"], self.slide)
+
     def restore(self, stepper):
         """Put the saved state into a fresh ``stepper`` built from a config that passed
         :meth:`check`; returns the saved :class:`~tribocell.solver.SlideLoop` (or None)."""

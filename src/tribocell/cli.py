@@ -96,7 +96,32 @@ def _read_fields(src: Path):
     except (FileNotFoundError, OSError, ValueError) as exc:
         raise _InputError(f"cannot read result {str(src)!r}: {exc}") from None
     if "snapshot_u" not in ds:
+        ds = _last_state_from_checkpoint(src, ds)
+    if "snapshot_u" not in ds:
         raise _InputError(f"{str(src)!r} holds no displacement fields: rerun with --set solver.store_fields=true")
+    return ds
+
+
+def _last_state_from_checkpoint(src: Path, ds):
+    """``ds`` with the field of its last step from the run's checkpoint (the state where
+    the run ended, e.g. to look at a failure), where the checkpoint belongs to it."""
+    import numpy as np
+
+    from .checkpoint import CHECKPOINT_FILE, load_checkpoint
+
+    path = (src if src.is_dir() else src.parent) / CHECKPOINT_FILE
+    if not path.is_file():
+        return ds
+    try:
+        ck = load_checkpoint(path)
+    except ConfigError:
+        return ds
+    n = ds.sizes["step"]
+    if ck.n_steps != n or not np.array_equal(ck.arrays["h_mfc"], ds["mfc"].values, equal_nan=True):
+        return ds
+    print(f"no stored fields: the last step ({n - 1}, t/T = {ds['t_over_T'].values[-1]:.4g}) from {str(path)!r}")
+    ds = ds.assign_coords(snapshot_step=("snapshot", np.array([n - 1])))
+    ds["snapshot_u"] = (("snapshot", "dof"), ck.last_field()[None].astype(np.float32))
     return ds
 
 

@@ -155,7 +155,7 @@ def default_steps(ds) -> list[int]:
         return [int(steps[-1])]
     cand = steps[mask]
     mfc = ds["mfc"].values[cand]
-    return [int(cand[np.nanargmax(mfc)]), int(cand[np.nanargmin(mfc)])]
+    return list(dict.fromkeys([int(cand[np.nanargmax(mfc)]), int(cand[np.nanargmin(mfc)])]))
 
 
 def steps_at(ds, t_over_T) -> list[int]:
