@@ -71,6 +71,15 @@ def test_an_interrupted_run_resumed_from_its_checkpoint_repeats_the_uninterrupte
     assert ck.meta["status"] == stopped.status
     loop = ck.meta["loop"]
     assert loop["dU"] < loop["base"] and loop["streak"] == 1  # stopped with the step cut back
+    # stopped again before its slide begins, the resumed run leaves the same checkpoint
+    def stop(*args, **kwargs):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(Stepper, "slide", stop)
+    again = simulate(resume=path, checkpoint=path)
+    monkeypatch.undo()
+    assert again.status.startswith("interrupted") and again.n_steps == ck.n_steps
+    assert load_checkpoint(path).meta["loop"] == loop
     resumed = simulate(resume=path)
     assert resumed.converged
     assert_same_run(resumed.steps, ref)

@@ -74,7 +74,7 @@ def simulate(config: Config | None = None, progress: bool = False, threads: int 
                     stepper.equilibrate()
                 stepper.set_dynamic(cfg.dynamics.density)  # None: quasi-static (fallback aside)
             else:
-                loop = ck.restore(stepper)
+                loop = stepper.loop = ck.restore(stepper)  # (the first save below keeps it)
                 # inside a fallback, it goes on (unless a density is given for the whole run)
                 in_fallback = (loop is not None and loop.release_at is not None
                                and cfg.dynamics.density is None and cfg.dynamics.fallback)
