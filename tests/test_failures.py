@@ -120,19 +120,21 @@ def test_contact_reports_the_gap_at_every_contact_point_in_closed_form():
     np.testing.assert_allclose(np.sort(ev.point_x - 0.3), np.sort(model.contact.A0[:, 0]), rtol=0, atol=1e-12)
 
 
-def test_a_master_too_coarse_for_the_slave_peak_is_pierced_and_says_so():
+def test_a_master_too_coarse_for_the_slave_peak_is_pierced_and_says_so(monkeypatch):
     """Three master elements across the steep default slave, one contact point each: the
-    peak meets the master between the points' mortar supports, and the approach would
-    go on pushing the master onto it with the weighted gaps all open. The converged
-    states are rejected once a point is a quarter element deep, and the run stops
-    with that reason."""
+    peak meets the master between the points' mortar supports, and the approach goes on
+    pushing the master onto it with the weighted gaps all open (without the check it
+    ends 'did not make contact' 0.072 µm deep). The limit is lowered to a quarter
+    element (0.0375 µm), which this approach reaches; the converged states are then
+    rejected, and the run stops with that reason."""
+    monkeypatch.setattr(solver_mod, "PIERCING", 0.25)
     r = simulate(cell({}, **{"master.elements": [4, 3], "slave.elements": [4, 6], "solver.contact_points": 1,
                              "loading.passes": 0.5, "loading.ramp_steps": 4}))
     assert not r.converged and r.n_steps > 0
     assert r.status.startswith("approach failed") and "pierces the master's contact surface" in r.status, r.status
     depth = float(re.search(r"a point (\S+) µm deep", r.status).group(1))
     h = min(1.0 / 3, 0.6 / 4)
-    assert 0.999 * solver_mod.PIERCING * h < depth < 1.5 * solver_mod.PIERCING * h  # (3 digits printed)
+    assert 0.999 * 0.25 * h < depth < 1.5 * 0.25 * h  # (3 digits printed)
     assert r.timings["n_pierced"] > 0
 
 
