@@ -28,8 +28,8 @@ NEAR_INVERSION = 0.1
 #: of the master's smallest element is rejected (theory §7.4): the mortar constraints
 #: hold the weighted gaps, and where the master's surface elements are stretched far
 #: enough, the slave's peak passes between the points. Measured in valid states: up to
-#: 0.30 h where the homogeneous default cell's surface leaves the slave's flank with a
-#: sharp bend, 0.09 h on the default cell with the MR 8 particle just before it was
+#: 0.300 h (over its whole run) where the homogeneous default cell's surface leaves the
+#: slave's flank with a sharp bend, 0.09 h on the default cell with the MR 8 particle just before it was
 #: pierced; after, two points were 0.54 µm = 40 h deep
 PIERCING = 1.0
 
