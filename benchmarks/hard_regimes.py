@@ -58,13 +58,16 @@ def corner_cases():
 
 
 def _verdict(r) -> str:
-    """The verdict of a failure (theory §7.10): collapse (a state near inversion), else the
-    stability verdict of a sliding failure: snap, stick-slip, numerical."""
+    """The verdict of a failure (theory §7.10): collapse (a state near inversion), pierced
+    (the last attempts pierced the master's surface, theory §7.4), else the stability
+    verdict of a sliding failure: snap, stick-slip, numerical."""
     if r.converged:
         return "-"
     comp, st = r.diagnostics.get("compression"), r.diagnostics.get("stability")
     if comp is not None and comp.det_f < NEAR_INVERSION:
         return "collapse"
+    if "pierces the master's contact surface" in r.status:
+        return "pierced"
     return "-" if st is None else st.kind
 
 

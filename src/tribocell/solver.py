@@ -29,8 +29,8 @@ NEAR_INVERSION = 0.1
 #: hold the weighted gaps, and where the master's surface elements are stretched far
 #: enough, the slave's peak passes between the points. Measured in valid states: up to
 #: 0.300 h (over its whole run) where the homogeneous default cell's surface leaves the
-#: slave's flank with a sharp bend, 0.09 h on the default cell with the MR 8 particle just before it was
-#: pierced; after, two points were 0.54 µm = 40 h deep
+#: slave's flank with a sharp bend; 0.09 h on the default cell with the MR 8 particle
+#: just before it was pierced, after which two points were 0.54 µm = 40 h deep
 PIERCING = 1.0
 
 
