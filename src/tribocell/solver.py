@@ -848,11 +848,13 @@ class Stepper:
             for _ in range(max_pseudo):
                 flow = Relaxation(M, m.indices, m.indptr, s, q_n)
                 self.newton.inertia = flow
+                ok = False
                 for q_pred, mult in preds:
                     out, cs = self._attempt(q_pred, U, p, False, mult)
-                    if out.converged:
+                    ok = out.converged and not self._pierced(out.ev)  # (theory §7.4)
+                    if ok:
                         break
-                if not out.converged:
+                if not ok:
                     rec["failed_pseudo_steps"] += 1
                     if s_ok is not None and s < s_ok:  # go on at the level that converged
                         s, f = s_ok, max(f ** 0.5, 1.05)
@@ -872,7 +874,7 @@ class Stepper:
                 if r_pull <= 1e-3 and r_pull < r_prev:  # small and settling: try the step itself
                     self.newton.inertia = None
                     out, cs = self._attempt(q_n, U, p, False)
-                    if out.converged:
+                    if out.converged and not self._pierced(out.ev):
                         done = (out, cs)
                         break
                 s_ok = s
