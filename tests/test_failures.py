@@ -120,6 +120,20 @@ def test_contact_reports_the_gap_at_every_contact_point_in_closed_form():
     np.testing.assert_allclose(np.sort(ev.point_x - 0.3), np.sort(model.contact.A0[:, 0]), rtol=0, atol=1e-12)
 
 
+def test_the_augmented_lagrangian_closes_the_gap_of_flat_on_flat_to_its_tolerance():
+    """``penetration`` is the deepest contact point per step. Flat on flat, the
+    multipliers converge to the pressure, and what is left of the gap is the last
+    multiplier change over the penalty: at most aug_tol · p̄ / ε_N."""
+    cfg = cell(FLAT).resolve()
+    r = simulate(cfg)
+    assert r.converged
+    eps_n = Model(cfg, top="rigid").contact.eps_n
+    bound = cfg.solver.aug_tol * cfg.loading.pressure / eps_n
+    depth = r["penetration"][r.sliding]
+    assert depth.max() <= bound, (depth.max(), bound)
+    assert np.all(r["penetration"] >= 0)
+
+
 def test_a_master_too_coarse_for_the_slave_peak_is_pierced_and_says_so(monkeypatch):
     """Three master elements across the steep default slave, one contact point each: the
     peak meets the master between the points' mortar supports, and the approach goes on
@@ -135,6 +149,7 @@ def test_a_master_too_coarse_for_the_slave_peak_is_pierced_and_says_so(monkeypat
     depth = float(re.search(r"a point (\S+) µm deep", r.status).group(1))
     h = min(1.0 / 3, 0.6 / 4)
     assert 0.999 * 0.25 * h < depth < 1.5 * 0.25 * h  # (3 digits printed)
+    assert r["penetration"].max() <= 0.25 * h  # no accepted step is deeper than the limit
     assert r.timings["n_pierced"] > 0
 
 

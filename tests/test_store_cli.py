@@ -39,6 +39,7 @@ def fake_result(config=None, status="converged", n_ramp=3, per_pass=16, snapshot
         "dissipation": np.full(t_over_T.size, 1e-3),
         "regularized": np.zeros(t_over_T.size, dtype=np.int64),
         "relaxed": np.zeros(t_over_T.size, dtype=np.int64),
+        "penetration": np.full(t_over_T.size, 1e-4),
     }
     return Result(config=config, steps=steps, sliding=sliding, status=status, wall_seconds=1.5,
                   timings={"assembly": 0.5}, snapshots=snapshots or {})

@@ -152,6 +152,10 @@ class Checkpoint:
         st.q, st.v, st.a = a["q"].copy(), a["v"].copy(), a["a"].copy()
         st.cs = ContactState(*(a[k].copy() for k in ("lam_bar", "t_bar", "zeta_n", "zeta")))
         st.U, st.p = m["U"], m["p"]
+        missing = [k for k in st.history if f"h_{k}" not in a]
+        if missing:
+            raise ConfigError(f"cannot resume from {str(self.path)!r}: it has no history of {', '.join(missing)} "
+                              f"(written by tribocell {m['tribocell_version']}, an earlier version)")
         for k in st.history:
             values = a[f"h_{k}"]
             st.history[k] = [int(x) for x in values] if k in _INT_FIELDS else values.tolist()

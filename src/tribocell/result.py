@@ -24,6 +24,7 @@ STEP_FIELDS = (
     "dissipation",  # N/m·µm, frictional work dissipated at the interface in the step
     "regularized",  # 1 where the step was solved with inertia regularization, else 0
     "relaxed",  # 1 where the step was reached by a snap relaxation at fixed slide, else 0
+    "penetration",  # µm, depth of the deepest contact point in the slave (0: none inside)
 )
 
 

@@ -566,7 +566,8 @@ class Stepper:
         self._lead_solver = "uzawa"  # contact solver that solved it (contact_solver "auto")
         self.history: dict[str, list] = {k: [] for k in (
             "time", "t_over_T", "slide", "normal_disp", "fx", "fy", "mfc", "newton_iterations",
-            "contact_fraction", "pressure", "dissipation", "regularized", "relaxed", "sliding")}
+            "contact_fraction", "pressure", "dissipation", "regularized", "relaxed", "sliding",
+            "penetration")}
         self.residuals: list = []  # Newton residual histories of the last step
         self.on_step = on_step
         self.direction = cfg.loading.direction
@@ -706,6 +707,8 @@ class Stepper:
         h["mfc"].append(self.direction * ev.fx / ev.fy if ev.fy > 0 else np.nan)
         h["newton_iterations"].append(out.iterations)
         h["contact_fraction"].append(ev.contact.contact_fraction)
+        gap = ev.contact.point_gap
+        h["penetration"].append(max(0.0, -float(gap.min())) if gap is not None and gap.size else 0.0)
         h["pressure"].append(p)
         h["dissipation"].append(ev.contact.dissipation)
         h["sliding"].append(sliding)

@@ -34,6 +34,7 @@ UNITS = {
     "regularized": "1",
     "relaxed": "1",
     "contact_fraction": "1",
+    "penetration": "um",
     "pressure": "MPa",
     "dissipation": "uJ m-1",
 }
