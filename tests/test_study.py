@@ -250,6 +250,10 @@ def test_sweep_cli_on_its_own_local_cluster_then_plots(tmp_path, capsys):
     assert main(["sweep", str(f), "--workers", "1", "--quiet", "--out", str(out)]) == 0
     text = capsys.readouterr().out
     assert "2 done now, 0 skipped" in text and str(out / "study.nc") in text
+    # each finished case took its checkpoint along (to be extended with run --resume)
+    cases = load_study(out / "study.toml").cases
+    assert all((out / c.key / "checkpoint.npz").is_file() for c in cases)
+    assert not any((out / ".checkpoints").iterdir())
     assert main(["sweep", str(f), "--workers", "1", "--quiet", "--out", str(out)]) == 0
     assert "0 done now, 2 skipped" in capsys.readouterr().out  # nothing to do: no cluster started
     assert load_study(out / "study.toml").cases[1].key == load_study(f).cases[1].key
