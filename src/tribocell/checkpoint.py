@@ -25,12 +25,11 @@ import json
 import os
 from dataclasses import asdict, dataclass
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 
 from . import __version__
-from .config import Config, ConfigError
+from .config import Config, ConfigError, flatten_keys
 
 CHECKPOINT_FILE = "checkpoint.npz"
 FORMAT = 1
@@ -46,15 +45,6 @@ RESUMABLE = (
 
 _BOOL_FIELDS = ("sliding", "regularized", "relaxed")
 _INT_FIELDS = ("newton_iterations",)
-
-
-def _flat(data: Any, prefix: str = "") -> dict[str, Any]:
-    if isinstance(data, dict):
-        out: dict[str, Any] = {}
-        for k, v in data.items():
-            out.update(_flat(v, f"{prefix}{k}."))
-        return out
-    return {prefix[:-1]: data}
 
 
 def _resumable(key: str) -> bool:
@@ -116,8 +106,8 @@ class Checkpoint:
     def check(self, cfg: Config) -> None:
         """Raise :class:`ConfigError` unless ``cfg`` may resume this checkpoint: only the
         keys of :data:`RESUMABLE` may differ, and the slide must not be past the end."""
-        old = _flat(self.config.resolve().model_dump(mode="json"))
-        new = _flat(cfg.resolve().model_dump(mode="json"))
+        old = flatten_keys(self.config.resolve().model_dump(mode="json"))
+        new = flatten_keys(cfg.resolve().model_dump(mode="json"))
         bad = [k for k in sorted(set(old) | set(new)) if old.get(k) != new.get(k) and not _resumable(k)]
         if bad:
             lines = "\n".join(f"  {k}: {old.get(k)!r} in the checkpoint, {new.get(k)!r} now" for k in bad)

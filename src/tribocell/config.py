@@ -477,6 +477,18 @@ def config_from_dict(data: Mapping[str, Any]) -> Config:
         raise ConfigError(_format_errors(exc)) from None
 
 
+def flatten_keys(table: Mapping[str, Any], prefix: str = "") -> dict[str, Any]:
+    """Nested TOML tables → dotted keys (lists, e.g. [[master.particles]], stay values)."""
+    out: dict[str, Any] = {}
+    for k, v in table.items():
+        key = f"{prefix}{k}"
+        if isinstance(v, Mapping):
+            out.update(flatten_keys(v, key + "."))
+        else:
+            out[key] = v
+    return out
+
+
 def load_config(path: str | Path | None = None, overrides: Sequence[str] = ()) -> Config:
     """Read a TOML config (None: the default cell) and apply ``--set`` overrides.
 

@@ -58,7 +58,7 @@ import numpy as np
 import tomli_w
 import tomllib
 
-from .config import Config, ConfigError, apply_overrides, config_from_dict
+from .config import Config, ConfigError, apply_overrides, config_from_dict, flatten_keys
 
 STUDY_FILE = "study.toml"
 BASE_FILE = "base.toml"
@@ -170,18 +170,6 @@ def case_key(config: Config) -> str:
 # --- loading -----------------------------------------------------------------------
 
 
-def _flatten(table: Mapping[str, Any], prefix: str = "") -> dict[str, Any]:
-    """Nested TOML tables → dotted keys (lists, e.g. [[master.particles]], stay values)."""
-    out: dict[str, Any] = {}
-    for k, v in table.items():
-        key = f"{prefix}{k}"
-        if isinstance(v, Mapping):
-            out.update(_flatten(v, key + "."))
-        else:
-            out[key] = v
-    return out
-
-
 def _describe(params: Mapping[str, Any]) -> str:
     return ", ".join(f"{k} = {v!r}" for k, v in params.items()) or "no overrides"
 
@@ -245,7 +233,7 @@ def study_from_dict(data: Mapping[str, Any], name: str = "study", root: str | Pa
         if not isinstance(raw, list) or not raw or not all(isinstance(c, Mapping) for c in raw):
             raise StudyError("cases must be a non-empty list of [[cases]] tables")
         for c in raw:
-            params = _flatten(c)
+            params = flatten_keys(c)
             label = params.pop("label", "")
             if not isinstance(label, str):
                 raise StudyError(f"[[cases]] label must be a string (got {label!r})")
@@ -298,7 +286,7 @@ def _table(data: Mapping[str, Any], name: str) -> dict[str, Any]:
     value = data.get(name, {})
     if not isinstance(value, Mapping):
         raise StudyError(f"[{name}] must be a table of dotted config keys (got {value!r})")
-    return _flatten(value)
+    return flatten_keys(value)
 
 
 # --- one case (runs on a worker) ---------------------------------------------------
