@@ -69,6 +69,15 @@ class ContactEval:
     point_x: np.ndarray | None = None
 
     @property
+    def deepest(self) -> tuple[float, float]:
+        """(depth in µm, x in µm) of the contact point deepest in the slave; depth ≤ 0
+        where no point is inside, (0, nan) without points."""
+        if self.point_gap is None or self.point_gap.size == 0:
+            return 0.0, float("nan")
+        i = int(np.argmin(self.point_gap))
+        return -float(self.point_gap[i]), float(self.point_x[i])
+
+    @property
     def dissipation(self) -> float:
         """Frictional work of the step Σ_A m_A t_A s_A (N/m·µm), theory eq. 5.8."""
         return float(np.sum(self.m * self.t * self.s))

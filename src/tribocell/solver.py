@@ -707,8 +707,7 @@ class Stepper:
         h["mfc"].append(self.direction * ev.fx / ev.fy if ev.fy > 0 else np.nan)
         h["newton_iterations"].append(out.iterations)
         h["contact_fraction"].append(ev.contact.contact_fraction)
-        gap = ev.contact.point_gap
-        h["penetration"].append(max(0.0, -float(gap.min())) if gap is not None and gap.size else 0.0)
+        h["penetration"].append(max(0.0, ev.contact.deepest[0]))
         h["pressure"].append(p)
         h["dissipation"].append(ev.contact.dissipation)
         h["sliding"].append(sliding)
@@ -1065,15 +1064,11 @@ class Stepper:
     def _pierced(self, ev: Evaluation) -> str:
         """Why a converged ``ev`` is no solution: the slave pierces the master's surface
         between its contact points (:data:`PIERCING`); '' where it does not."""
-        c = ev.contact
-        if c.point_gap is None or c.point_gap.size == 0:
-            return ""
-        i = int(np.argmin(c.point_gap))
-        depth, h = -float(c.point_gap[i]), self._h_min
-        if depth <= PIERCING * h:
+        (depth, x), h = ev.contact.deepest, self._h_min
+        if not depth > PIERCING * h:
             return ""
         return (f"the slave pierces the master's contact surface between its contact points: a point "
-                f"{depth:.3g} µm deep at x = {c.point_x[i] % self.W:.4g} µm (limit {PIERCING:g} of the smallest "
+                f"{depth:.3g} µm deep at x = {x % self.W:.4g} µm (limit {PIERCING:g} of the smallest "
                 f"master element, {PIERCING * h:.3g} µm) while the weighted gaps hold; the master's surface "
                 "elements are stretched further than its contact points resolve")
 
