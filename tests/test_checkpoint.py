@@ -31,18 +31,25 @@ def uninterrupted():
     return simulate(cell(GENTLE, **HARD, **{"solver.store_fields": True}))
 
 
-def interrupt_at(monkeypatch, n):
-    """Ctrl-C in the n-th sliding attempt (as a user or a scheduler would stop a run)."""
+def interrupt_at(monkeypatch, when):
+    """Ctrl-C in a sliding attempt (as a user or a scheduler would stop a run): the
+    ``when``-th one, or the first for which ``when(stepper)`` holds."""
     orig, calls = Stepper.advance, [0]
 
     def advance(self, U, p, sliding, v_fixed=None):
         if sliding:
             calls[0] += 1
-            if calls[0] == n:
+            if (when(self) if callable(when) else calls[0] == when):
                 raise KeyboardInterrupt
         return orig(self, U, p, sliding, v_fixed)
 
     monkeypatch.setattr(Stepper, "advance", advance)
+
+
+def regrowing(stepper):
+    """Inside the cut-back stretch, one success into the regrowth of the step."""
+    loop = stepper.loop
+    return loop is not None and loop.dU < loop.base and loop.streak == 1
 
 
 def assert_same_run(steps, ref):
@@ -62,7 +69,7 @@ def test_an_interrupted_run_resumed_from_its_checkpoint_repeats_the_uninterrupte
     assert du.min() < 0.2 * du.max()  # the slide does cut its steps back: the step control matters
     cfg = cell(GENTLE, **HARD)
     path = tmp_path / CHECKPOINT_FILE
-    interrupt_at(monkeypatch, 12)  # inside the cut-back stretch, half-way through a regrowth
+    interrupt_at(monkeypatch, regrowing)
     stopped = simulate(cfg, checkpoint=path)
     monkeypatch.undo()
     assert stopped.status.startswith("interrupted")
