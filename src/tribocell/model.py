@@ -193,6 +193,7 @@ class Model:
             return np.where((r >= 0) & (c >= 0), s, -1).astype(np.int64)
 
         self._bulk_slots = []
+        self._no_data = np.zeros(0)  # the CSR values of a residual-only evaluation
         for e in self._bulk_eqs:
             self._bulk_slots.append(slots(e[:, :, None], e[:, None, :]))
         rr, cc = np.meshgrid(ceq, ceq, indexing="ij")
@@ -279,14 +280,11 @@ class Model:
         data = np.zeros(self.nnz) if want_matrix else None
         energy, jmin = 0.0, np.inf
         for body, slots in zip((self.slave, self.master), self._bulk_slots):
-            n_el, n_loc = body.mesh.conn.shape
-            ke = np.empty((n_el, 2 * n_loc, 2 * n_loc) if want_matrix else (1, 1, 1))
             e, j = assemble_bulk(u, body.mesh.conn, body.mesh.dNdX, body.mesh.wdet, body.model,
-                                 body.Kq, body.Gq, body.dof0, want_matrix, f, ke)
+                                 body.Kq, body.Gq, body.dof0, want_matrix, f, slots,
+                                 data if want_matrix else self._no_data)
             energy += e
             jmin = min(jmin, j)
-            if want_matrix:
-                scatter(ke, slots, data)
         t1 = time.perf_counter()
         cev = self.contact.evaluate(u, cstate, want_matrix)
         f[self.contact.cdofs] += cev.f
