@@ -115,7 +115,8 @@ class Model:
                                cfg.solver.contact_points, cfg.interface.mu, self.eps_n, self.eps_t)
         self._number_dofs()
         self._build_pattern()
-        self.timings = {"bulk": 0.0, "contact": 0.0, "n_evaluations": 0}
+        self.timings = {"bulk": 0.0, "contact": 0.0, "n_evaluations": 0, "n_bulk_reused": 0}
+        self._bulk_last = None  # (u, f, data, energy, min J) of the last bulk evaluation
 
     @staticmethod
     def _body(mesh, dof0, bcfg):
@@ -199,6 +200,7 @@ class Model:
         rr, cc = np.meshgrid(ceq, ceq, indexing="ij")
         self._contact_slots = slots(rr, cc)
         self._contact_ok = self._contact_slots >= 0
+        self._contact_slots_ok = self._contact_slots[self._contact_ok]
         self.diag_slots = slots(np.arange(n), np.arange(n))
         # CSR entries of V's row and column (zeroed under displacement control of V)
         self.v_slots = np.flatnonzero((rows == self.v_dof) | (cols == self.v_dof)) \
@@ -273,9 +275,20 @@ class Model:
         return data
 
     # ------------------------------------------------------------ evaluation
-    def evaluate(self, q, U, pressure, cstate: ContactState, want_matrix=True) -> Evaluation:
-        u = self.expand(q, U)
-        t0 = time.perf_counter()
+    def _bulk(self, u, want_matrix):
+        """Bulk forces, CSR tangent values (None without the matrix), strain energy and
+        minimum J at the full displacement ``u``.
+
+        The bulk depends on u alone, and u often repeats: each augmentation of a step
+        starts where the last Newton solve ended, and the check of a held solution
+        against the free contact states (theory §7.2) re-evaluates the same point. The
+        last result is therefore kept and reused when u is bitwise the same (and it has
+        the tangent if one is wanted). The caller must not modify the returned arrays.
+        """
+        last = self._bulk_last
+        if last is not None and (last[2] is not None or not want_matrix) and np.array_equal(last[0], u):
+            self.timings["n_bulk_reused"] += 1
+            return last[1:]
         f = np.zeros(self.n_full)
         data = np.zeros(self.nnz) if want_matrix else None
         energy, jmin = 0.0, np.inf
@@ -285,12 +298,20 @@ class Model:
                                  data if want_matrix else self._no_data)
             energy += e
             jmin = min(jmin, j)
+        self._bulk_last = (u.copy(), f, data, energy, jmin)
+        return f, data, energy, jmin
+
+    def evaluate(self, q, U, pressure, cstate: ContactState, want_matrix=True) -> Evaluation:
+        u = self.expand(q, U)
+        t0 = time.perf_counter()
+        f, data, energy, jmin = self._bulk(u, want_matrix)
+        f = f.copy()
         t1 = time.perf_counter()
         cev = self.contact.evaluate(u, cstate, want_matrix)
         f[self.contact.cdofs] += cev.f
-        if want_matrix:
-            data += np.bincount(self._contact_slots[self._contact_ok], weights=cev.K[self._contact_ok],
-                                minlength=self.nnz)
+        if want_matrix:  # a new array: the bulk values stay as they were for reuse
+            data = data + np.bincount(self._contact_slots_ok, weights=cev.K[self._contact_ok],
+                                      minlength=self.nnz)
         self.timings["bulk"] += t1 - t0
         self.timings["contact"] += time.perf_counter() - t1
         self.timings["n_evaluations"] += 1
