@@ -75,3 +75,39 @@ def test_model_tangent_matches_finite_differences():
         Rm = model.evaluate(q - e, U, st.p, st.cs.copy(), False).R
         J[:, j] = (Rp - Rm) / (2 * h)
     assert np.max(np.abs(J - K)) <= 1e-6 * np.max(np.abs(K))
+
+
+def test_a_reused_bulk_evaluation_equals_a_fresh_one():
+    """Model.evaluate reuses the bulk when u repeats (theory §4): with new multipliers
+    and after the caller has changed the returned arrays (as V control does), the
+    evaluation at the same point must equal that of a fresh model, bit for bit."""
+    cfg = cell(GENTLE, **{"slave.elements": [2, 3], "master.elements": [4, 6]}).resolve()
+    model = Model(cfg)
+    st = Stepper(model, cfg)
+    st.approach()
+    st.ramp(2)
+    U = st.U + 0.005
+    q = st._rigid_shift(dU=0.005)
+    cs = st.cs.copy()  # each evaluation gets a copy: the projection updates ζ in place
+    first = model.evaluate(q, U, st.p, cs.copy())
+    first.K.data[:] = 0.0  # the caller owns what it got
+    first.R[:] = 0.0
+    cs.lam_bar[:] *= 1.5  # the next augmentation: same point, other multipliers
+    cs.t_bar[:] += 1e-3
+    n0 = model.timings["n_bulk_reused"]
+    again = model.evaluate(q, U, st.p, cs.copy())
+    residual_only = model.evaluate(q, U, st.p, cs.copy(), want_matrix=False)
+    assert model.timings["n_bulk_reused"] == n0 + 2
+    fresh = Model(cfg).evaluate(q, U, st.p, cs.copy())
+    assert np.abs(fresh.R).max() > 0 and fresh.contact.active.any()
+    np.testing.assert_array_equal(again.R, fresh.R)
+    np.testing.assert_array_equal(again.K.data, fresh.K.data)
+    np.testing.assert_array_equal(residual_only.R, Model(cfg).evaluate(q, U, st.p, cs.copy(), want_matrix=False).R)
+    assert (again.energy, again.fx, again.fy) == (fresh.energy, fresh.fx, fresh.fy)
+    # a residual-only evaluation does not serve a later one that wants the tangent
+    q2 = q + 1e-4
+    model.evaluate(q2, U, st.p, cs.copy(), want_matrix=False)
+    n1 = model.timings["n_bulk_reused"]
+    with_K = model.evaluate(q2, U, st.p, cs.copy())
+    assert model.timings["n_bulk_reused"] == n1
+    np.testing.assert_array_equal(with_K.K.data, Model(cfg).evaluate(q2, U, st.p, cs.copy()).K.data)
