@@ -39,7 +39,7 @@ def main(argv=None):
     print(f"Newton iterations : {its}")
     n_sol, n_ev = int(t.get("n_solves", 0)), int(t.get("n_evaluations", 0))
     print(f"all iterations    : {n_sol} linear solves, {n_ev} evaluations (failed attempts and "
-          f"line-search trials included)")
+          f"line-search trials included; the bulk of {int(t.get('n_bulk_reused', 0))} reused)")
     for k in ("bulk", "contact", "solve"):
         print(f"  {k:<16}: {t.get(k, 0):7.2f} s  ({1e3 * t.get(k, 0) / max(its, 1):6.2f} ms per converged-step "
               f"iteration, {1e3 * t.get(k, 0) / max(n_sol, 1):6.2f} ms per solve)")
