@@ -54,15 +54,20 @@ def test_contact_tangent_matches_finite_differences(case):
     assert np.max(np.abs(J - ev.K)) <= 1e-6 * np.max(np.abs(ev.K))
 
 
-def test_model_tangent_matches_finite_differences():
-    """Bulk + contact + rigid plate, after the pressure ramp, in a sliding step."""
+def _sliding_step():
+    """A small gentle cell after its pressure ramp, and the rigidly slid state of its
+    first sliding step: (cfg, model, stepper, U, q)."""
     cfg = cell(GENTLE, **{"slave.elements": [2, 3], "master.elements": [4, 6]}).resolve()
     model = Model(cfg)
     st = Stepper(model, cfg)
     st.approach()
     st.ramp(2)
-    U = st.U + 0.005
-    q = st._rigid_shift(dU=0.005)
+    return cfg, model, st, st.U + 0.005, st._rigid_shift(dU=0.005)
+
+
+def test_model_tangent_matches_finite_differences():
+    """Bulk + contact + rigid plate, after the pressure ramp, in a sliding step."""
+    cfg, model, st, U, q = _sliding_step()
     ev = model.evaluate(q, U, st.p, st.cs.copy())
     assert ev.contact.active.sum() >= 2
     K = ev.K.toarray()
@@ -81,13 +86,7 @@ def test_a_reused_bulk_evaluation_equals_a_fresh_one():
     """Model.evaluate reuses the bulk when u repeats (theory §4): with new multipliers
     and after the caller has changed the returned arrays (as V control does), the
     evaluation at the same point must equal that of a fresh model, bit for bit."""
-    cfg = cell(GENTLE, **{"slave.elements": [2, 3], "master.elements": [4, 6]}).resolve()
-    model = Model(cfg)
-    st = Stepper(model, cfg)
-    st.approach()
-    st.ramp(2)
-    U = st.U + 0.005
-    q = st._rigid_shift(dU=0.005)
+    cfg, model, st, U, q = _sliding_step()
     cs = st.cs.copy()  # each evaluation gets a copy: the projection updates ζ in place
     first = model.evaluate(q, U, st.p, cs.copy())
     first.K.data[:] = 0.0  # the caller owns what it got
