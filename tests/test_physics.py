@@ -91,6 +91,22 @@ def test_penalty_change_leaves_afc_unchanged(gentle):
     assert summarize(other)["afc"] == pytest.approx(summarize(gentle)["afc"], rel=1e-5)
 
 
+def test_afc_converges_under_master_mesh_refinement(gentle):
+    """SPEC §6: AFC converges under mesh refinement. The master mesh halved twice around
+    the CI mesh [8, 16] (slave and time steps fixed; the whole-element sliding steps are
+    W/8 on all three): with degree-2 splines the change shrinks like h³ (measured
+    4.75e-5 then 5.7e-6, ratio 0.12), so a ratio below 1/4 asks for at least second order."""
+    afc = [summarize(simulate(cell(GENTLE, **{"master.elements": [4, 8]})))["afc"],
+           summarize(gentle)["afc"]]
+    fine = simulate(cell(GENTLE, **{"master.elements": [16, 32]}))
+    assert fine.converged, fine.status
+    afc.append(summarize(fine)["afc"])
+    d1, d2 = abs(afc[1] - afc[0]), abs(afc[2] - afc[1])
+    assert d1 > 0  # the coarse mesh does differ
+    assert d2 < 0.25 * d1
+    assert d2 < 1e-4 * afc[2]
+
+
 @pytest.mark.parametrize("damping", [None, 1.0])
 def test_newton_converges_quadratically(damping):
     """A sliding step solved to round-off: the order estimated from the last three
