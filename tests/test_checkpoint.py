@@ -160,3 +160,15 @@ def test_sigterm_stops_a_cli_run_with_its_steps_and_checkpoint_written(tmp_path)
     assert summary["status"].startswith("interrupted by SIGTERM at U = ")
     assert load_checkpoint(out).meta["status"] == summary["status"]
     assert read_result(out).sizes["step"] == summary["n_steps"] == load_checkpoint(out).n_steps
+
+
+def test_the_progress_bar_shows_the_step_while_it_is_cut_back(capsys):
+    """A hard slide can stay at one U for a long time while its step is cut back; the
+    bar then still refreshes after each failed step and says how small the step is."""
+    r = simulate(cell(GENTLE, **HARD), progress=True)
+    assert r.converged
+    lines = capsys.readouterr().err.replace("\r", "\n").splitlines()
+    steps = [float(ln.split("step ")[1].split(" base")[0]) for ln in lines if " base, quasi-static" in ln]
+    du = np.diff(r.steps["slide"][r.sliding])
+    assert min(steps) == pytest.approx(du.min() / du.max(), rel=0.05)  # the deepest cut-back shows
+    assert len(steps) > int(r.sliding.sum())  # refreshed after failed steps as well as on progress

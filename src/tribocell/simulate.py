@@ -92,10 +92,21 @@ def simulate(config: Config | None = None, progress: bool = False, threads: int 
 
                 bar = tqdm(total=float(cfg.loading.passes), initial=abs(stepper.U) / cfg.cell.width,
                            unit="pass", desc="sliding",
-                           bar_format="{l_bar}{bar}| {n:.2f}/{total:g} passes [{elapsed}<{remaining}]")
-            tick = (lambda d: bar.update(d)) if bar is not None else None
+                           bar_format="{l_bar}{bar}| {n:.2f}/{total:g} passes [{elapsed}<{remaining}{postfix}]")
+
+            def tick(d):
+                # the step and the mode, so that a run that cuts its step back (and
+                # slides little for a long time) shows what it is doing
+                L = stepper.loop
+                mode = "inertia" if stepper.dynamic else "quasi-static"
+                bar.set_postfix_str(f"step {L.dU / L.base:.2g} base, {mode}", refresh=False)
+                if d > 0:
+                    bar.update(d)
+                else:
+                    bar.refresh()
+
             distance = cfg.loading.direction * cfg.loading.passes * cfg.cell.width - stepper.U
-            stepper.slide(distance, cfg.loading.steps_per_pass, progress=tick, loop=loop,
+            stepper.slide(distance, cfg.loading.steps_per_pass, progress=tick if bar is not None else None, loop=loop,
                           checkpoint=periodic if checkpoint is not None else None)
         except SolverFailure as err:
             status = err.reason

@@ -979,6 +979,10 @@ class Stepper:
         ``dynamics.fallback_hold`` passes, then tries quasi-static again (theory §7.8). A
         given ``dynamics.density`` is used throughout.
 
+        ``progress(d)`` is called with the passes ``d`` slid after every converged step,
+        and with 0 after a failed one (so that a display of :attr:`loop` stays current
+        while the step is cut back).
+
         The step control lives in :attr:`loop` (a :class:`SlideLoop`), so that a
         checkpoint can hold it and a resumed slide goes on exactly where it stopped
         (``loop``: the restored state; None starts at the base step). ``checkpoint`` is
@@ -1032,6 +1036,8 @@ class Stepper:
             else:
                 L.streak = 0
                 L.dU = 0.5 * step
+                if progress is not None:  # nothing slid, but the step control changed
+                    progress(0.0)
             min_step = min_dyn if self.dynamic else min_qs
             if L.dU >= min_step:
                 continue
@@ -1052,6 +1058,8 @@ class Stepper:
                 self.fallbacks += 1
                 L.release_at = self.U + sgn * dyn.fallback_hold * self.W
                 L.dU = 16 * min_qs
+                if progress is not None:
+                    progress(0.0)
                 continue
             how = " with inertia regularization" if self.dynamic else ""
             where = f"at step {len(self.history['time'])}, {self.where()}"
