@@ -90,7 +90,7 @@ def test_sliding_steps_are_whole_master_elements_and_return_to_that_grid():
 
     cfg = cell(GENTLE).resolve()  # master 16 elements across
     st = Stepper(Model(cfg, top="rigid"), cfg)
-    W, h = cfg.cell.width, cfg.cell.width / 16
+    h = cfg.cell.width / 16
     for n, expected in ((4, 4 * h), (5, 3 * h), (8, 2 * h), (16, h), (17, h / 2), (40, h / 3)):
         assert st.base_step(n) == pytest.approx(expected, rel=1e-14), n
     base = 2 * h
