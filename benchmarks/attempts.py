@@ -8,8 +8,8 @@ linear solves go (pressure ramp against slide; converged against failed attempts
 
 The failed attempts are what makes a run slow (docs/verification.md §5): most end with
 "Newton stagnates (active-set cycling)", Newton cycling between held contact states
-that the free states reject (theory §7.2). "ok" is the solver's verdict; a converged
-state may still be rejected as pierced (theory §7.4), which the run's status then says.
+that the free states reject (theory §7.2); a converged state the slave pierces counts
+as failed (theory §7.4).
 """
 
 from __future__ import annotations

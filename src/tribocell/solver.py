@@ -669,7 +669,8 @@ class Stepper:
     def _attempt(self, q_pred, U, p, v_fixed, multipliers=None, contact_solver=None, max_iter=None):
         """One solve of the step from ``q_pred`` on a copy of the contact state, with
         ``contact_solver`` (None: the first of :meth:`_contact_solvers`); ``max_iter``
-        bounds a semi-smooth solve."""
+        bounds a semi-smooth solve. A converged state the slave pierces is returned as a
+        failure with that reason (theory §7.4) and counted in ``n_pierced``."""
         cs = self.cs.copy()
         if multipliers is not None:  # the predictor brings its own multiplier estimates
             cs.lam_bar[:], cs.t_bar[:] = multipliers
@@ -680,6 +681,10 @@ class Stepper:
             out = self._ssn.solve(q_pred, U, p, cs, s.aug_tol, self.p_bar, v_fixed, max_iter=max_iter)
         else:
             out = solve_step(self.newton, q_pred, U, p, cs, s.aug_tol, s.max_augmentations, self.p_bar, v_fixed)
+        if out.converged and (pierced := self._pierced(out.ev)):
+            t = self.newton.timings
+            t["n_pierced"] = t.get("n_pierced", 0) + 1
+            out = StepOutcome(out.q, out.ev, out.iterations, False, pierced, out.residuals)
         return out, cs
 
     def _commit(self, out: StepOutcome, cs, U, p, sliding, relaxed=False):
@@ -793,10 +798,6 @@ class Stepper:
                     # the transported predictor is near the solution: its corrections are limited
                     self.newton.max_correction = lim if kind == "transported" and lim > 0 else None
                     out, cs = self._attempt(q_pred, U, p, v_fixed is not None, mult, solver, budget)
-                    if out.converged and (pierced := self._pierced(out.ev)):
-                        t = self.newton.timings
-                        t["n_pierced"] = t.get("n_pierced", 0) + 1
-                        out = StepOutcome(out.q, out.ev, out.iterations, False, pierced, out.residuals)
                     if out.converged:
                         q_old = self.q
                         self._commit(out, cs, U, p, sliding)
@@ -850,13 +851,11 @@ class Stepper:
             for _ in range(max_pseudo):
                 flow = Relaxation(M, m.indices, m.indptr, s, q_n)
                 self.newton.inertia = flow
-                ok = False
                 for q_pred, mult in preds:
                     out, cs = self._attempt(q_pred, U, p, False, mult)
-                    ok = out.converged and not self._pierced(out.ev)  # (theory §7.4)
-                    if ok:
+                    if out.converged:
                         break
-                if not ok:
+                if not out.converged:
                     rec["failed_pseudo_steps"] += 1
                     if s_ok is not None and s < s_ok:  # go on at the level that converged
                         s, f = s_ok, max(f ** 0.5, 1.05)
@@ -876,7 +875,7 @@ class Stepper:
                 if r_pull <= 1e-3 and r_pull < r_prev:  # small and settling: try the step itself
                     self.newton.inertia = None
                     out, cs = self._attempt(q_n, U, p, False)
-                    if out.converged and not self._pierced(out.ev):
+                    if out.converged:
                         done = (out, cs)
                         break
                 s_ok = s
