@@ -19,10 +19,11 @@ from tribocell.solver import Stepper
 from tribocell.store import read_result
 from tribocell.study import run_case
 
-#: a soft particle under a bilateral texture at 2 MPa and μ 0.3: the slide cuts its step
-#: back to 1/16 of the base step and grows it again (25 sliding steps for 10 base steps)
+#: a soft particle under a bilateral texture at 2 MPa and μ 0.3, with the exact
+#: (unrounded) Coulomb law: the slide cuts its step back to 1/16 of the base step and
+#: grows it again (25 sliding steps for 10 base steps)
 HARD = {"interface.mu": 0.3, "master.texture.rms": 0.04, "master.particle.mr": 0.25,
-        "loading.pressure": 2.0}
+        "loading.pressure": 2.0, "solver.slip_smoothing": 0.0}
 
 
 @pytest.fixture(scope="module")

@@ -91,6 +91,19 @@ def test_penalty_change_leaves_afc_unchanged(gentle):
     assert summarize(other)["afc"] == pytest.approx(summarize(gentle)["afc"], rel=1e-5)
 
 
+def test_rounding_the_stick_slip_corner_leaves_afc_unchanged(gentle):
+    """Theory eq. 5.5b: the rounded corner changes a converged state only at nodes
+    within δ of the Coulomb limit that do not yet slip. The gentle cell's AFC with the
+    exact law (δ = 0, states held), with the default δ = 1e-3 and with δ = 3e-2 agree
+    (measured: to all 12 printed digits)."""
+    exact = simulate(cell(GENTLE, **{"solver.slip_smoothing": 0.0}))
+    wide = simulate(cell(GENTLE, **{"solver.slip_smoothing": 3e-2}))
+    assert exact.converged and wide.converged
+    ref = summarize(exact)["afc"]
+    assert summarize(gentle)["afc"] == pytest.approx(ref, rel=1e-9)
+    assert summarize(wide)["afc"] == pytest.approx(ref, rel=1e-9)
+
+
 def test_afc_converges_under_master_mesh_refinement(gentle):
     """SPEC §6: AFC converges under mesh refinement. The master mesh halved twice around
     the CI mesh [8, 16] (slave and time steps fixed; the whole-element sliding steps are
@@ -140,7 +153,7 @@ def test_converged_newton_solves_satisfy_the_free_contact_states(monkeypatch):
     from tribocell.model import Model
     from tribocell.solver import Newton, Stepper
 
-    cfg = cell(GENTLE).resolve()
+    cfg = cell(GENTLE, **{"solver.slip_smoothing": 0.0}).resolve()  # the exact law: states are held
     st = Stepper(Model(cfg), cfg)
     confirmed, unconfirmed = [], []
     solve = Newton.solve

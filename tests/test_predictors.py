@@ -118,9 +118,10 @@ def test_the_predictor_that_solved_the_last_sliding_step_is_tried_first():
     starts with a transported attempt that is bound to fail, while in slip it still does.
 
     Each attempt is marked as transported or not by the correction limit (eq. 7.1b), which
-    only the transported candidate gets.
+    only the transported candidate gets. With the exact Coulomb law: with the rounded
+    corner (``solver.slip_smoothing``) the transported state solves the stick steps too.
     """
-    cfg = cell(GENTLE, loading__passes=1.0).resolve()
+    cfg = cell(GENTLE, loading__passes=1.0, **{"solver.slip_smoothing": 0.0}).resolve()
     st = Stepper(Model(cfg, top="rigid"), cfg)
     st.approach()
     st.ramp(cfg.loading.ramp_steps)

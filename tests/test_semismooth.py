@@ -31,8 +31,13 @@ def _F(ssn, st, x, U):
     return np.concatenate([ev.R, (cs.lam_bar - c.lam) / k.eps_n, (cs.t_bar - c.t) / k.eps_t]), ev
 
 
-def test_bordered_jacobian_matches_finite_differences(sliding_state):
+@pytest.mark.parametrize("smoothing", [None, 0.5])
+def test_bordered_jacobian_matches_finite_differences(sliding_state, smoothing, monkeypatch):
+    """``smoothing`` 0.5: a stick–slip corner rounded so widely (theory eq. 5.5b) that
+    active nodes lie in the band, where ∂t/∂t̄ and ∂t/∂λ̄ blend stick and slip."""
     cfg, st = sliding_state
+    if smoothing is not None:
+        monkeypatch.setattr(st.model.contact, "smoothing", smoothing)
     ssn = SemiSmooth(st.newton)
     ssn.aug_tol = cfg.solver.aug_tol
     U = st.U + 0.2 * cfg.cell.width / cfg.loading.steps_per_pass  # off equilibrium, states mixed
@@ -50,7 +55,11 @@ def test_bordered_jacobian_matches_finite_differences(sliding_state):
     ev, _ = st.newton._evaluate(st.q, U, st.p, cs, True)
     c = ev.contact
     assert c.active.any() and (~c.active).any()
-    assert c.stick.any() and (c.active & ~c.stick).any()
+    if smoothing is None:
+        assert c.stick.any() and (c.active & ~c.stick).any()
+    else:
+        d = c.grads["dt_dtr"]
+        assert np.sum((d > 0.05) & (d < 0.95)) >= 2, d
     J = ssn._jacobian(ev).toarray()
     rng = np.random.default_rng(3)
     n, nA = ssn.n, ssn.nA
@@ -85,8 +94,9 @@ def test_auto_solves_with_the_semismooth_newton_where_uzawa_fails(monkeypatch):
     """``contact_solver = "auto"`` (theory §7.9): a sliding step whose Uzawa attempts all
     fail is solved by the semi-smooth Newton instead of being cut back, and the signal is
     that of plain Uzawa. Uzawa is crippled to two augmentations so that it fails often.
-    A semi-smooth attempt after Uzawa's stops within ``solver.alternate_iterations``."""
-    base = cell(GENTLE, loading__passes=0.25)
+    A semi-smooth attempt after Uzawa's stops within ``solver.alternate_iterations``.
+    With the exact Coulomb law, so that both runs cut their steps back alike."""
+    base = cell(GENTLE, loading__passes=0.25, **{"solver.slip_smoothing": 0.0})
     plain = simulate(base.with_overrides({"solver.contact_solver": "uzawa"}))
     solve, attempts = SemiSmooth.solve, []
 

@@ -12,26 +12,28 @@ from tribocell.solver import Stepper
 from tribocell.texture import FourierProfile
 
 
-def _contact_pair(mu):
+def _contact_pair(mu, smoothing=0.0):
     W = 1.0
     hs = FourierProfile.sinusoid(0.3, W, True)
     hm = FourierProfile.sinusoid(0.04, W, False)
     slave = build_mesh(BodyMap(W, 0.6, hs, True), (4, 3), 2, 4)
     master = build_mesh(BodyMap(W, 0.6, hm, False, offset=hs.extremes()[1] - hm.extremes()[0]), (6, 9), 2, 3)
     n_s = 2 * slave.n_cp
-    return Contact(master, slave, n_s, 0, 4, mu, 50.0, 30.0), n_s, n_s + 2 * master.n_cp
+    return Contact(master, slave, n_s, 0, 4, mu, 50.0, 30.0, smoothing), n_s, n_s + 2 * master.n_cp
 
 
-@pytest.mark.parametrize("case", ["slip", "stick"])
+@pytest.mark.parametrize("case", ["slip", "stick", "band"])
 def test_contact_tangent_matches_finite_differences(case):
-    ct, n_s, n = _contact_pair(0.3)
+    """``band``: a stick–slip corner rounded so widely (δ = 0.5, theory eq. 5.5b) that the
+    active nodes lie in the band, where the law blends stick and slip."""
+    ct, n_s, n = _contact_pair(0.3, 0.5 if case == "band" else 0.0)
     rng = np.random.default_rng(1)
     u = 0.01 * rng.standard_normal(n)
     u[n_s::2] += 0.13  # slid by a fraction of a period
     st = ct.initial_state()
     st.lam_bar[:] = 0.1 * rng.random(ct.n_A)
-    if case == "slip":
-        u[n_s + 1 :: 2] -= 0.05
+    if case in ("slip", "band"):
+        u[n_s + 1 :: 2] -= 0.05 if case == "slip" else 0.2
         st.t_bar[:] = 0.02 * rng.standard_normal(ct.n_A)
         st.zeta_n[:] = st.zeta + 0.02
     else:
@@ -40,10 +42,13 @@ def test_contact_tangent_matches_finite_differences(case):
         st.zeta_n[:] = st.zeta + 1e-4 * rng.standard_normal(len(st.zeta))
     ev = ct.evaluate(u, st.copy())
     assert ev.active.any()
+    d = ev.grads["dt_dtr"]
     if case == "slip":
         assert (ev.active & ~ev.stick).any()
-    else:
+    elif case == "stick":
         assert ev.stick.any()
+    else:
+        assert np.sum((d > 0.05) & (d < 0.95)) >= 2, d
     h = 1e-7
     J = np.zeros_like(ev.K)
     for j, d in enumerate(ct.cdofs):
@@ -110,3 +115,40 @@ def test_a_reused_bulk_evaluation_equals_a_fresh_one():
     with_K = model.evaluate(q2, U, st.p, cs.copy())
     assert model.timings["n_bulk_reused"] == n1
     np.testing.assert_array_equal(with_K.K.data, Model(cfg).evaluate(q2, U, st.p, cs.copy()).K.data)
+
+
+def test_rounded_friction_law_is_c1_bounded_and_exact_outside_its_band():
+    """Theory eq. 5.5b: t = limit · sign · H(|t_tr|/limit), H rounded over [1 − δ, 1 + δ]."""
+    from tribocell.contact import friction_law
+
+    delta = 0.1
+    limit = np.full(4001, 2.0)
+    t_tr = np.linspace(-3 * 2.0, 3 * 2.0, 4001)
+    active = np.ones(t_tr.size, bool)
+    exact, stick0, _, _ = friction_law(t_tr, limit, active, 0.0)
+    np.testing.assert_array_equal(exact, np.clip(t_tr, -2.0, 2.0))
+    np.testing.assert_array_equal(stick0, np.abs(t_tr) <= 2.0)
+    t, stick, d_tr, d_lim = friction_law(t_tr, limit, active, delta)
+    y = np.abs(t_tr) / 2.0
+    out = (y <= 1 - delta) | (y >= 1 + delta)
+    np.testing.assert_array_equal(t[out], exact[out])  # bit for bit outside the band
+    assert np.all(np.abs(t) <= limit) and np.all(np.diff(t) >= 0)  # within the cone, monotone
+    corner = friction_law(np.array([2.0]), np.array([2.0]), active[:1], delta)[0]
+    assert corner[0] == pytest.approx(2.0 * (1 - delta / 4), rel=1e-14)  # the largest change, at y = 1
+    assert np.max(np.abs(t - exact)) <= 2.0 * delta / 4
+    np.testing.assert_array_equal(stick, y <= 1 - delta)
+    # the derivatives against central differences, across the band's edges too
+    h = 1e-7
+    for k in np.flatnonzero(np.abs(y - 1) < 1.5 * delta):
+        tp = friction_law(t_tr[k : k + 1] + h, limit[k : k + 1], active[:1], delta)[0]
+        tm = friction_law(t_tr[k : k + 1] - h, limit[k : k + 1], active[:1], delta)[0]
+        assert abs((tp - tm)[0] / (2 * h) - d_tr[k]) < 1e-6
+        lp = friction_law(t_tr[k : k + 1], limit[k : k + 1] + h, active[:1], delta)[0]
+        lm = friction_law(t_tr[k : k + 1], limit[k : k + 1] - h, active[:1], delta)[0]
+        assert abs((lp - lm)[0] / (2 * h) - d_lim[k]) < 1e-6
+    # C¹: no jump of the slope at the band's edges
+    assert np.max(np.abs(np.diff(d_tr))) < 0.02
+    # inactive nodes and a zero limit (μ = 0) carry no traction
+    t0 = friction_law(t_tr, limit, ~active, delta)[0]
+    tz = friction_law(t_tr, 0 * limit, active, delta)[0]
+    assert not np.any(t0) and not np.any(tz)

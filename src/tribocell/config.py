@@ -218,6 +218,10 @@ class Solver(_Model):
     #: r the relative residual (Levenberg–Marquardt, theory eq. 7.1c); 0 (default): off
     damping: Annotated[float, Field(ge=0)] = 0.0
     contact_points: Annotated[int, Field(ge=1, le=12)] = 4  # Gauss points per element
+    #: δ: Coulomb's stick–slip corner is rounded over |t_tr| ∈ [1 − δ, 1 + δ] × the
+    #: limit μλκ (theory eq. 5.5b), so that Newton does not cycle between a node's stick
+    #: and slip states; 0: the exact law, with states held where Newton cycles (§7.2)
+    slip_smoothing: Annotated[float, Field(ge=0, le=0.1)] = 1e-3
     store_fields: bool = False  # keep the displacement field of the steps (snapshots, VTK)
     snapshot_every: Count = 1  # with store_fields: every k-th step goes to result.nc (and the last)
     #: "uzawa": Newton with fixed multipliers, then update them; "semismooth": one Newton

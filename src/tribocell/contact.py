@@ -30,6 +30,35 @@ from .geometry import BodyMesh
 from .spline import gauss_points
 
 
+def friction_law(t_tr, limit, active, delta=0.0):
+    """Coulomb's law on the trial tractions, with the stick–slip corner rounded over
+    |t_tr| ∈ [(1 − δ), (1 + δ)] · limit (theory eq. 5.5b).
+
+    Returns (t, stick, ∂t/∂t_tr, ∂t/∂limit). With y = |t_tr|/limit, t = limit · sign(t_tr) · H(y),
+    H(y) = y (stick, y ≤ 1 − δ), 1 (slip, y ≥ 1 + δ), and y − (y − 1 + δ)²/(4δ) between:
+    C¹, so Newton does not cycle between a node's stick and slip states. δ = 0 is the
+    exact law. Outside the rounded band the values are those of the exact law, bit for bit.
+    """
+    ok = active & (limit > 0)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        y = np.where(ok, np.abs(t_tr) / np.where(ok, limit, 1.0), 0.0)
+    sgn = np.sign(t_tr)
+    stick = active & (np.abs(t_tr) <= limit) if delta == 0 else ok & (y <= 1.0 - delta)
+    slip = ok & ~stick & (y >= 1.0 + delta)
+    t = np.where(stick, t_tr, np.where(slip, limit * sgn, 0.0))
+    d_tr = stick.astype(float)
+    d_lim = np.where(slip, sgn, 0.0)
+    if delta > 0:
+        band = ok & ~stick & ~slip
+        if band.any():
+            z = y[band] - (1.0 - delta)
+            H, dH = y[band] - z * z / (4.0 * delta), 1.0 - z / (2.0 * delta)
+            t[band] = limit[band] * sgn[band] * H
+            d_tr[band] = dH
+            d_lim[band] = sgn[band] * (H - y[band] * dH)
+    return t, stick, d_tr, d_lim
+
+
 @dataclass
 class ContactState:
     """Per-node multipliers and per-point history; all arrays owned by the solver."""
@@ -96,9 +125,10 @@ class Contact:
     """
 
     def __init__(self, master: BodyMesh, slave: BodyMesh, dof0_master: int, dof0_slave: int,
-                 n_points: int, mu: float, eps_n: float, eps_t: float):
+                 n_points: int, mu: float, eps_n: float, eps_t: float, smoothing: float = 0.0):
         self.master, self.slave = master, slave
         self.mu, self.eps_n, self.eps_t = mu, eps_n, eps_t
+        self.smoothing = smoothing  # δ of friction_law
         self.W = master.map.width
         p = master.bx.degree
         xq, wq, eq = gauss_points(master.bx.n_elements, n_points)
@@ -232,14 +262,14 @@ class Contact:
             active = lam_tr > 0
             lam = np.where(active, lam_tr, 0.0)
             limit = self.mu * lam * k_A
-            stick = active & (np.abs(t_tr) <= limit)
-            sgn = np.sign(t_tr)
+            t, stick, d_tr, d_lim = friction_law(t_tr, limit, active, self.smoothing)
         else:
             active, stick, sgn = state.frozen
             lam = np.where(active, lam_tr, 0.0)
             limit = self.mu * lam * k_A
-        slip = active & ~stick
-        t = np.where(stick, t_tr, np.where(slip, limit * sgn, 0.0))
+            slip = active & ~stick
+            t = np.where(stick, t_tr, np.where(slip, limit * sgn, 0.0))
+            d_tr, d_lim = stick.astype(float), np.where(slip, sgn, 0.0)
 
         # force: Σ_A m_A (−λ_A ∇g_A + t_A ∇s_A) = Σ_q w_q (−λ(q) ∇g_q + t(q) ∇ζ_q)
         lam_q = np.sum(self.Nm * lam[self.im], axis=1)
@@ -258,8 +288,8 @@ class Contact:
 
             Gg, Gs, Gk, GY = nodal_grad(dg), nodal_grad(Z), nodal_grad(dk), nodal_grad(Y)
             Glam = -self.eps_n * Gg * active[:, None]
-            Gt = np.where(stick[:, None], self.eps_t * Gs, 0.0)
-            Gt += np.where(slip[:, None], self.mu * sgn[:, None] * (k_A[:, None] * Glam + lam[:, None] * Gk), 0.0)
+            # ∂t = (∂t/∂t_tr) ε_T ∇s + (∂t/∂limit) μ (κ ∇λ + λ ∇κ)
+            Gt = d_tr[:, None] * (self.eps_t * Gs) + d_lim[:, None] * (self.mu * (k_A[:, None] * Glam + lam[:, None] * Gk))
             mcol = self.m[:, None]
             K = -(Gg * mcol).T @ Glam + (GY * mcol).T @ Gt
             # curvature terms Σ_q w_q (−λ(q) ∇²g_q + t(q) ∇²ζ_q), eq. 5.7
@@ -276,5 +306,5 @@ class Contact:
             Hq = self.w[:, None, None] * (-lam_q[:, None, None] * H_g + t_q[:, None, None] * H_y)
             hidx = (ldof[:, :, None] * n_c + ldof[:, None, :]).ravel()
             K += np.bincount(hidx, weights=Hq.ravel(), minlength=n_c * n_c).reshape(n_c, n_c)
-            grads = {"g": Gg, "s": Gs, "k": Gk, "Y": GY, "t": Gt, "sgn": sgn}
+            grads = {"g": Gg, "s": Gs, "k": Gk, "Y": GY, "t": Gt, "dt_dtr": d_tr, "dt_dlim": d_lim}
         return ContactEval(f, K, lam, t, g_A, s_A, k_A, active, stick, self.m, grads, gq, a[:, 0])

@@ -187,6 +187,9 @@ class Newton:
     #: MPa, Levenberg–Marquardt shift of K per unit relative residual (theory eq. 7.1c);
     #: None: off; set per step by the stepper
     damping: float | None = None
+    #: hold the contact states where Newton cycles (theory §7.2); off with a rounded
+    #: stick–slip corner (``solver.slip_smoothing`` > 0), which removes the cycling
+    hold_states: bool = True
 
     def _eval(self, q, U, p, cs, want_matrix=True):
         try:
@@ -306,7 +309,7 @@ class Newton:
         if r <= self.tol:  # the predictor solves the step (no states are held yet)
             return NewtonOutcome(q, ev, 0, res, True)
         for it in range(1, self.max_iter + 1):
-            if cs.frozen is None and len(res) >= 4 and res[-1] > 0.25 * res[-3]:
+            if self.hold_states and cs.frozen is None and len(res) >= 4 and res[-1] > 0.25 * res[-3]:
                 # no progress over two iterations: Newton cycles between contact
                 # states; hold them fixed so that it converges (theory §7.2)
                 c = ev.contact
@@ -449,10 +452,9 @@ class SemiSmooth:
         mu = self.newton.model.contact.mu
         eps_n = self.newton.model.contact.eps_n
         act = c.active.astype(float)
-        stick = c.stick.astype(float)
-        slip = (c.active & ~c.stick).astype(float)
+        stick = G["dt_dtr"]  # ∂t̂/∂t̄: 1 on stick nodes (between 0 and 1 in the rounded band)
         ok, n, nA = self._ok, self.n, self.nA
-        dsl = mu * c.kappa * G["sgn"] * slip  # ∂t̂/∂λ on slip nodes
+        dsl = mu * c.kappa * G["dt_dlim"]  # ∂t̂/∂λ̄ (slip nodes and the rounded band)
         m = c.m
         B_lam = (m[:, None] * (-G["g"] * act[:, None] + G["Y"] * dsl[:, None]))[:, ok]  # (nA, n_ok)
         B_t = (m[:, None] * G["Y"] * stick[:, None])[:, ok]
@@ -556,7 +558,7 @@ class Stepper:
         self.p_bar = cfg.loading.pressure
         self.W = cfg.cell.width
         self.newton = Newton(model, s.newton_tol, s.max_newton, self.p_bar * self.W,
-                             timings={"solve": 0.0})
+                             timings={"solve": 0.0}, hold_states=s.slip_smoothing == 0)
         self.q = np.zeros(model.n)
         self.cs = model.initial_state()
         self.U = 0.0
@@ -610,7 +612,7 @@ class Stepper:
         u = self.model.expand(self.q, self.U)
         self.q = model.reduce(u)
         self.newton = Newton(model, self.newton.tol, self.newton.max_iter, self.newton.force_scale,
-                             timings=self.newton.timings)
+                             timings=self.newton.timings, hold_states=self.newton.hold_states)
         self._prev = None
         self._lead, self._lead_solver = None, "uzawa"
         self.v, self.a = np.zeros(model.n), np.zeros(model.n)
