@@ -94,9 +94,9 @@ def test_auto_solves_with_the_semismooth_newton_where_uzawa_fails(monkeypatch):
     """``contact_solver = "auto"`` (theory §7.9): a sliding step whose Uzawa attempts all
     fail is solved by the semi-smooth Newton instead of being cut back, and the signal is
     that of plain Uzawa. Uzawa is crippled to two augmentations so that it fails often.
-    A semi-smooth attempt after Uzawa's stops within ``solver.alternate_iterations``.
-    With the exact Coulomb law, so that both runs cut their steps back alike."""
-    base = cell(GENTLE, loading__passes=0.25, **{"solver.slip_smoothing": 0.0})
+    A semi-smooth attempt after Uzawa's stops within ``solver.alternate_iterations``;
+    the first one starts where Uzawa's augmentations stalled."""
+    base = cell(GENTLE, loading__passes=0.5)
     plain = simulate(base.with_overrides({"solver.contact_solver": "uzawa"}))
     solve, attempts = SemiSmooth.solve, []
 
@@ -106,9 +106,24 @@ def test_auto_solves_with_the_semismooth_newton_where_uzawa_fails(monkeypatch):
         return out
 
     monkeypatch.setattr(SemiSmooth, "solve", spy)
+    log, attempt = [], Stepper._attempt  # (solver, predictor, multipliers, outcome, its multipliers)
+
+    def logged(self, q_pred, U, p, v_fixed, multipliers=None, contact_solver=None, max_iter=None):
+        out, cs = attempt(self, q_pred, U, p, v_fixed, multipliers, contact_solver, max_iter)
+        log.append((contact_solver, q_pred.copy(), multipliers, out, cs.lam_bar.copy(), cs.t_bar.copy()))
+        return out, cs
+
+    monkeypatch.setattr(Stepper, "_attempt", logged)
     auto = simulate(base.with_overrides({"solver.max_augmentations": 2, "solver.contact_solver": "auto",
                                          "solver.alternate_iterations": 6}))
     assert plain.converged and auto.converged
+    # where the augmentations stalled, the semi-smooth Newton starts from that state and
+    # those multipliers, and solves the step
+    stalled = [a for a in log if a[0] == "uzawa" and a[3].reason.startswith("augmentations")]
+    polished = [b for b in log if b[0] == "semismooth" and b[2] is not None
+                and any(np.array_equal(b[1], a[3].q) and np.array_equal(b[2][0], a[4])
+                        and np.array_equal(b[2][1], a[5]) for a in stalled)]
+    assert stalled and polished and all(b[3].converged for b in polished)
     assert auto.timings.get("n_semismooth_steps", 0) > 0
     budgeted = [(n, ok) for m, n, ok in attempts if m is not None]
     assert budgeted and all(m == 6 for m, _, _ in attempts if m is not None)
@@ -119,7 +134,7 @@ def test_auto_solves_with_the_semismooth_newton_where_uzawa_fails(monkeypatch):
     # step sequence (frictional history, 2.8e-5 here); in full slip it does not.
     ta, tb = np.round(plain["t_over_T"][plain.sliding], 9), np.round(auto["t_over_T"][auto.sliding], 9)
     common, ia, ib = np.intersect1d(ta, tb, return_indices=True)
-    assert len(common) >= 4 and common[-1] == 0.25
+    assert len(common) >= 4 and common[-1] == 0.5
     diff = np.abs(plain["mfc"][plain.sliding][ia] - auto["mfc"][auto.sliding][ib])
     assert np.max(diff) < 1e-4
     assert diff[-1] < 1e-8

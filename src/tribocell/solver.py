@@ -787,12 +787,16 @@ class Stepper:
         # eq. 7.1c: the Levenberg–Marquardt shift in sliding steps, τ = c p̄ r
         c = self.cfg.solver.damping
         self.newton.damping = c * self.p_bar if sliding and c > 0 else None
+        polish = None  # (kind, q, multipliers) where Uzawa's augmentations stalled
         try:
             solvers = self._contact_solvers(sliding)
             for solver in solvers:
                 # Uzawa tries every predictor; the semi-smooth Newton, where it is one of
-                # two, only the one that leads (theory §7.9)
+                # two, only the one that leads (theory §7.9), after the state where
+                # Uzawa's augmentations stalled, if they did
                 tries = preds[:1] if solver == "semismooth" and len(solvers) > 1 else preds
+                if solver == "semismooth" and polish is not None:
+                    tries = [polish, *tries]
                 # the semi-smooth Newton after Uzawa gets a short budget (theory §7.9)
                 alternate = solver == "semismooth" and solvers[0] == "uzawa"
                 budget = self.cfg.solver.alternate_iterations if alternate else None
@@ -810,6 +814,10 @@ class Stepper:
                             t = self.newton.timings
                             t["n_semismooth_steps"] = t.get("n_semismooth_steps", 0) + 1
                         return out
+                    if solver == "uzawa" and polish is None and out.reason.startswith("augmentations"):
+                        # every Newton solve converged, only the multipliers did not settle:
+                        # that state and its multipliers are the best start there is
+                        polish = ("polished", out.q.copy(), (cs.lam_bar.copy(), cs.t_bar.copy()))
         finally:
             self.newton.inertia = None
             self.newton.damping = None
