@@ -187,9 +187,12 @@ class Newton:
     #: MPa, Levenberg–Marquardt shift of K per unit relative residual (theory eq. 7.1c);
     #: None: off; set per step by the stepper
     damping: float | None = None
-    #: hold the contact states where Newton cycles (theory §7.2); off with a rounded
-    #: stick–slip corner (``solver.slip_smoothing`` > 0), which removes the cycling
-    hold_states: bool = True
+
+    @property
+    def hold_states(self) -> bool:
+        """Hold the contact states where Newton cycles (theory §7.2): with the exact law
+        only; a rounded stick–slip corner (``solver.slip_smoothing`` > 0) removes the cycling."""
+        return self.model.contact.smoothing == 0
 
     def _eval(self, q, U, p, cs, want_matrix=True):
         try:
@@ -366,6 +369,9 @@ class StepOutcome:
     converged: bool
     reason: str
     residuals: list
+    #: not converged, but every Newton solve was: q is in equilibrium with the last
+    #: multipliers, only these did not settle (Uzawa's augmentations stalled)
+    in_equilibrium: bool = False
 
 
 def solve_step(newton: Newton, q0, U, p, cs, aug_tol, max_aug, p_ref, v_fixed=False) -> StepOutcome:
@@ -394,7 +400,7 @@ def solve_step(newton: Newton, q0, U, p, cs, aug_tol, max_aug, p_ref, v_fixed=Fa
             newton.timings["n_unconfirmed_steps"] = newton.timings.get("n_unconfirmed_steps", 0) + 1
         if not converged and k + 1 >= 10 and d > 100 * aug_tol:
             return StepOutcome(q, nr.ev, total, False,
-                               f"augmentations cycle (multiplier change {d:.2e} after {k + 1})", hist)
+                               f"augmentations cycle (multiplier change {d:.2e} after {k + 1})", hist, True)
         if not converged and d > 0.5 * d_prev:
             # the update stalls (a node switching state each augmentation): relax it
             omega = max(0.5 * omega, 1.0 / 16)
@@ -409,7 +415,7 @@ def solve_step(newton: Newton, q0, U, p, cs, aug_tol, max_aug, p_ref, v_fixed=Fa
             return StepOutcome(q, nr.ev, total, True, "", hist)
     return StepOutcome(q, nr.ev, total, False,
                        f"augmentations did not converge in {max_aug} (multiplier change "
-                       f"{max(d_lam, d_t):.2e} > {aug_tol:.0e})", hist)
+                       f"{max(d_lam, d_t):.2e} > {aug_tol:.0e})", hist, True)
 
 
 class SemiSmooth:
@@ -558,7 +564,7 @@ class Stepper:
         self.p_bar = cfg.loading.pressure
         self.W = cfg.cell.width
         self.newton = Newton(model, s.newton_tol, s.max_newton, self.p_bar * self.W,
-                             timings={"solve": 0.0}, hold_states=s.slip_smoothing == 0)
+                             timings={"solve": 0.0})
         self.q = np.zeros(model.n)
         self.cs = model.initial_state()
         self.U = 0.0
@@ -612,7 +618,7 @@ class Stepper:
         u = self.model.expand(self.q, self.U)
         self.q = model.reduce(u)
         self.newton = Newton(model, self.newton.tol, self.newton.max_iter, self.newton.force_scale,
-                             timings=self.newton.timings, hold_states=self.newton.hold_states)
+                             timings=self.newton.timings)
         self._prev = None
         self._lead, self._lead_solver = None, "uzawa"
         self.v, self.a = np.zeros(model.n), np.zeros(model.n)
@@ -814,9 +820,9 @@ class Stepper:
                             t = self.newton.timings
                             t["n_semismooth_steps"] = t.get("n_semismooth_steps", 0) + 1
                         return out
-                    if solver == "uzawa" and polish is None and out.reason.startswith("augmentations"):
-                        # every Newton solve converged, only the multipliers did not settle:
-                        # that state and its multipliers are the best start there is
+                    if solver == "uzawa" and polish is None and out.in_equilibrium:
+                        # only the multipliers did not settle: that state and its
+                        # multipliers are the best start there is
                         polish = ("polished", out.q.copy(), (cs.lam_bar.copy(), cs.t_bar.copy()))
         finally:
             self.newton.inertia = None
