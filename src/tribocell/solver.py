@@ -383,7 +383,7 @@ def solve_step(newton: Newton, q0, U, p, cs, aug_tol, max_aug, p_ref, v_fixed=Fa
     total, hist = 0, []
     q = q0
     W = newton.model.W
-    omega, d_prev = 1.0, np.inf
+    omega, d_prev, slow = 1.0, np.inf, 0
     for k in range(max_aug):
         nr = newton.solve(q, U, p, cs, v_fixed)
         total += nr.iterations
@@ -402,8 +402,17 @@ def solve_step(newton: Newton, q0, U, p, cs, aug_tol, max_aug, p_ref, v_fixed=Fa
             return StepOutcome(q, nr.ev, total, False,
                                f"augmentations cycle (multiplier change {d:.2e} after {k + 1})", hist, True)
         if not converged and d > 0.5 * d_prev:
-            # the update stalls (a node switching state each augmentation): relax it
-            omega = max(0.5 * omega, 1.0 / 16)
+            if d > d_prev or omega == 1.0:
+                # the update stalls (a node switching state each augmentation): relax it
+                omega, slow = max(0.5 * omega, 1.0 / 16), 0
+            else:
+                # relaxed and converging, but slowly: the relaxation may be stronger than
+                # the stall that called for it, so relax less after two such (theory §7.3)
+                slow += 1
+                if slow == 2:
+                    omega, slow = min(2.0 * omega, 1.0), 0
+        else:
+            slow = 0
         d_prev = d
         w = 1.0 if converged else omega
         # a solution with held contact states may leave a node marginally outside
