@@ -424,7 +424,7 @@ def solve_step(newton: Newton, q0, U, p, cs, aug_tol, max_aug, p_ref, v_fixed=Fa
             return StepOutcome(q, nr.ev, total, True, "", hist)
     return StepOutcome(q, nr.ev, total, False,
                        f"augmentations did not converge in {max_aug} (multiplier change "
-                       f"{max(d_lam, d_t):.2e} > {aug_tol:.0e})", hist, True)
+                       f"{d:.2e} > {aug_tol:.0e})", hist, True)
 
 
 class SemiSmooth:
