@@ -2,7 +2,7 @@
 
 Integration side: the master's contact surface (finely meshed, soft); each master
 quadrature point is projected *vertically* onto the smooth deformed slave surface
-(unique while the slave surface stays a graph). The constraint function is the
+(unique while the slave surface stays a graph; over a fold, the topmost root). The constraint function is the
 vertical gap g = a_y − c_y(ζ) whose gradient is normal to the slave surface, so the
 multiplier force is normal (theory eq. 5.2). Constraints are mortar-weighted per
 master surface control point A (theory eq. 5.3):
@@ -182,22 +182,77 @@ class Contact:
             basis.append(M)
         return out, basis, idx
 
+    #: samples per slave element of the search for folds and topmost roots (theory §5.1)
+    fold_samples = 16
+
     def project(self, u, state: ContactState, tol=1e-13, maxit=50):
-        """Vertical projection: ζ with c_x(ζ) = a_x for every master point (in place)."""
+        """Vertical projection: ζ with c_x(ζ) = a_x for every master point (in place).
+
+        Where the deformed slave surface folds over (c'_x ≤ 0 somewhere: an overhang),
+        c_x(ζ) = a_x has several roots over the fold and every point takes the topmost
+        one, the surface seen from above (theory §5.1).
+        """
         um, us = self._surface_dofs(u)
         a = self.A0 + np.einsum("qa,qak->qk", self.Nm, um[self.im])
         zeta = state.zeta
-        for _ in range(maxit):
-            (c, c1), _, _ = self._slave_curve(zeta, us, upto=1)
-            if np.any(c1[:, 0] <= 0):
-                raise FloatingPointError("slave surface folded (c'_x ≤ 0): it is no longer a graph")
-            dz = (c[:, 0] - a[:, 0]) / c1[:, 0]
-            zeta -= dz
-            if np.max(np.abs(dz)) < tol:
-                break
-        else:
-            raise FloatingPointError("vertical projection onto the slave did not converge")
+        grid = self._sampled_curve(us)
+        if grid is None:  # a graph: Newton, warm-started
+            z = zeta.copy()
+            for _ in range(maxit):
+                (c, c1), _, _ = self._slave_curve(z, us, upto=1)
+                if np.any(c1[:, 0] <= 0):  # a fold between the samples
+                    grid = self._sampled_curve(us, force=True)
+                    break
+                dz = (c[:, 0] - a[:, 0]) / c1[:, 0]
+                z -= dz
+                if np.max(np.abs(dz)) < tol:
+                    zeta[:] = z
+                    return a, um, us
+            else:
+                raise FloatingPointError("vertical projection onto the slave did not converge")
+        zeta[:] = self._topmost(a[:, 0], us, grid, tol)
+        (c, c1), _, _ = self._slave_curve(zeta, us, upto=1)
+        if np.any(c1[:, 0] <= 0):  # only exactly on a fold's edge
+            raise FloatingPointError("slave surface folded (c'_x ≤ 0) under a master point")
         return a, um, us
+
+    def _sampled_curve(self, us, force=False):
+        """(ζ, c_x, c_y) of the deformed slave sampled over [−1, 2), or None when
+        c'_x > 0 at every sample (no fold found) and not ``force``."""
+        n = self.fold_samples * self.slave.bx.n_elements
+        s = (np.arange(n) + 0.5) / n
+        (c, c1), _, _ = self._slave_curve(s, us, upto=1)
+        if not force and np.all(c1[:, 0] > 0):
+            return None
+        z = np.concatenate([s - 1.0, s, s + 1.0])
+        cx = np.concatenate([c[:, 0] - self.W, c[:, 0], c[:, 0] + self.W])
+        cy = np.tile(c[:, 1], 3)
+        return z, cx, cy
+
+    def _topmost(self, x, us, grid, tol):
+        """The topmost root ζ of c_x(ζ) = x for every x (µm, unwrapped): bracketed on the
+        sampled curve (crossings where c_x increases; the visible side has c'_x > 0),
+        the highest bracket picked and bisected to ``tol``."""
+        z, cx, cy = grid
+        k = np.floor(x / self.W)
+        xr = x - k * self.W  # in [0, W): its roots lie in the sampled [−1, 2)
+        f = cx[None, :] - xr[:, None]
+        up = (f[:, :-1] < 0) & (f[:, 1:] >= 0)
+        if not np.all(up.any(axis=1)):
+            raise FloatingPointError("vertical projection onto the slave found no root")
+        # the height of each bracket's root, interpolated; the highest bracket wins
+        t = -f[:, :-1] / np.where(up, f[:, 1:] - f[:, :-1], 1.0)
+        h = np.where(up, cy[None, :-1] + t * (cy[None, 1:] - cy[None, :-1]), -np.inf)
+        j = np.argmax(h, axis=1)
+        lo, hi = z[j].copy(), z[j + 1].copy()
+        x_target = xr
+        while np.max(hi - lo) > tol:
+            mid = 0.5 * (lo + hi)
+            (c,), _, _ = self._slave_curve(mid, us, upto=0)
+            below = c[:, 0] < x_target
+            lo = np.where(below, mid, lo)
+            hi = np.where(below, hi, mid)
+        return k + 0.5 * (lo + hi)
 
     # ------------------------------------------------------------ evaluation
     def evaluate(self, u, state: ContactState, want_matrix=True) -> ContactEval:

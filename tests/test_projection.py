@@ -1,0 +1,125 @@
+"""Vertical projection onto a deformed slave surface that folds over (theory §5.1).
+
+A stiff slave asperity dragged hard enough leans over, and its lee flank overhangs
+(c'_x < 0 there) while the master has separated from it. The projection then takes the
+topmost root, the surface seen from above; a fold under an open gap leaves the contact
+forces as they are.
+"""
+
+import numpy as np
+
+from tribocell.contact import Contact
+from tribocell.geometry import BodyMap, build_mesh
+from tribocell.texture import FourierProfile
+
+W = 1.0
+
+
+def _pair():
+    hs = FourierProfile.sinusoid(0.3, W, True)
+    hm = FourierProfile.sinusoid(0.0, W, False)
+    slave = build_mesh(BodyMap(W, 0.6, hs, True), (4, 12), 2, 4)
+    master = build_mesh(BodyMap(W, 0.6, hm, False, offset=hs.extremes()[1] - hm.extremes()[0]), (6, 18), 2, 3)
+    n_s = 2 * slave.n_cp
+    return Contact(master, slave, n_s, 0, 4, 0.3, 50.0, 30.0), n_s, n_s + 2 * master.n_cp
+
+
+def _fold_field(ct, amplitude):
+    """Slave surface x-displacements (per surface control point) ≈ −A sin(2πζ) e^{−(d/0.12)²},
+    d the periodic distance to the valley at ζ = 0: a fold there when A is large enough,
+    and the slave's surface over |d| > 0.3 (around its peak) exactly as it was."""
+    s = np.linspace(0.0, 1.0, 400, endpoint=False)
+    d = (s + 0.5) % 1.0 - 0.5
+    target = -amplitude * np.sin(2 * np.pi * s) * np.exp(-((d / 0.12) ** 2))
+    B = ct.slave.bx.dense(s)
+    # only the control points whose support lies within |d| < 0.3: the peak stays exactly
+    local = np.array([np.all(np.abs(d[B[:, b] != 0]) < 0.3) for b in range(B.shape[1])])
+    x = np.zeros(B.shape[1])
+    x[local] = np.linalg.lstsq(B[:, local], target, rcond=None)[0]
+    return x
+
+
+def _state(amplitude, press=0.05):
+    ct, n_s, n = _pair()
+    u = np.zeros(n)
+    u[n_s + 1 :: 2] -= press  # the master pressed onto the slave's peak
+    ss = ct.slave.surface_row
+    u[2 * ss] = _fold_field(ct, amplitude)
+    return ct, u
+
+
+def _slave_min_slope(ct, u, n=20000):
+    _, us = ct._surface_dofs(u)
+    (_, c1), _, _ = ct._slave_curve(np.arange(n) / n, us, upto=1)
+    return c1[:, 0].min()
+
+
+def _brute_topmost_gap(ct, u, a):
+    """Vertical gap to the highest crossing of the densely sampled slave curve."""
+    _, us = ct._surface_dofs(u)
+    z = np.linspace(-1.0, 2.0, 300001)
+    (c,), _, _ = ct._slave_curve(z, us, upto=0)
+    gaps = []
+    for ax, ay in a:
+        xr = ax - np.floor(ax / W) * W
+        f = c[:, 0] - xr
+        j = np.nonzero((f[:-1] < 0) & (f[1:] >= 0))[0]
+        t = -f[j] / (f[j + 1] - f[j])
+        gaps.append(ay - np.max(c[j, 1] + t * (c[j + 1, 1] - c[j, 1])))
+    return np.array(gaps)
+
+
+def test_projection_over_a_fold_takes_the_topmost_root():
+    ct, u = _state(0.2)
+    assert _slave_min_slope(ct, u) < -0.05  # the slave surface overhangs near its valley
+    st = ct.initial_state()
+    ev = ct.evaluate(u, st)
+    a, _, us = ct.project(u, st)
+    (c, c1), _, _ = ct._slave_curve(st.zeta, us, upto=1)
+    assert np.max(np.abs(c[:, 0] - a[:, 0])) < 1e-11
+    assert np.all(c1[:, 0] > 0)  # the visible side
+    g = a[:, 1] - c[:, 1]
+    over = np.abs(((a[:, 0] + 0.5 * W) % W) - 0.5 * W) < 0.15  # the points over the valley
+    assert over.sum() >= 8
+    np.testing.assert_allclose(g[over], _brute_topmost_gap(ct, u, a[over]), atol=1e-7)
+    assert ev.active.any() and np.all(g[over] > 0.5)
+
+
+def test_a_fold_under_an_open_gap_leaves_the_contact_forces_unchanged():
+    """The fold is local to the valley: the peak, where the master presses, is the same."""
+    ct, u_fold = _state(0.2)
+    _, u_flat = _state(0.0)
+    assert _slave_min_slope(ct, u_flat) > 0.5
+    ev_fold = ct.evaluate(u_fold, ct.initial_state())
+    ev_flat = ct.evaluate(u_flat, ct.initial_state())
+    assert ev_flat.active.sum() >= 2
+    np.testing.assert_array_equal(ev_fold.active, ev_flat.active)
+    scale = np.max(np.abs(ev_flat.f))
+    assert np.max(np.abs(ev_fold.f - ev_flat.f)) <= 1e-10 * scale
+
+
+def test_the_topmost_root_search_agrees_with_newton_on_a_graph():
+    ct, u = _state(0.03)
+    assert _slave_min_slope(ct, u) > 0.1  # still a graph
+    st = ct.initial_state()
+    a, _, us = ct.project(u, st)  # Newton
+    z_search = ct._topmost(a[:, 0], us, ct._sampled_curve(us, force=True), 1e-13)
+    assert np.max(np.abs(z_search - st.zeta)) < 1e-11
+
+
+def test_contact_tangent_with_a_folded_slave_matches_finite_differences():
+    ct, u = _state(0.2, press=0.02)
+    st = ct.initial_state()
+    st.lam_bar[:] = 0.05
+    st.zeta_n[:] = st.zeta - 0.01
+    ev = ct.evaluate(u, st.copy())
+    assert ev.active.any()
+    h = 1e-7
+    J = np.zeros_like(ev.K)
+    for j, d in enumerate(ct.cdofs):
+        up, um = u.copy(), u.copy()
+        up[d] += h
+        um[d] -= h
+        J[:, j] = (ct.evaluate(up, st.copy(), False).f - ct.evaluate(um, st.copy(), False).f) / (2 * h)
+    assert np.isfinite(ev.K).all()
+    assert np.max(np.abs(J - ev.K)) <= 1e-6 * np.max(np.abs(ev.K))
