@@ -91,6 +91,14 @@ def test_penalty_change_leaves_afc_unchanged(gentle):
     assert summarize(other)["afc"] == pytest.approx(summarize(gentle)["afc"], rel=1e-5)
 
 
+def test_the_penalty_on_the_vertical_gap_gives_the_same_afc(gentle):
+    """Theory eq. 5.4b: ε_N scaled per node by cos²θ (the default) or not changes the
+    penalty, not the augmented Lagrangian's solution."""
+    vertical = simulate(cell(GENTLE, **{"solver.penalty_gap": "vertical"}))
+    assert vertical.converged, vertical.status
+    assert summarize(vertical)["afc"] == pytest.approx(summarize(gentle)["afc"], rel=1e-5)
+
+
 def test_rounding_the_stick_slip_corner_leaves_afc_unchanged(gentle):
     """Theory eq. 5.5b: the rounded corner changes a converged state only at nodes
     within δ of the Coulomb limit that do not yet slip. The gentle cell's AFC with the

@@ -123,3 +123,17 @@ def test_contact_tangent_with_a_folded_slave_matches_finite_differences():
         J[:, j] = (ct.evaluate(up, st.copy(), False).f - ct.evaluate(um, st.copy(), False).f) / (2 * h)
     assert np.isfinite(ev.K).all()
     assert np.max(np.abs(J - ev.K)) <= 1e-6 * np.max(np.abs(ev.K))
+
+
+def test_overhangs_gives_the_x_range_of_the_fold():
+    ct, u = _state(0.2)
+    (lo, hi), = ct.overhangs(u)
+    _, us = ct._surface_dofs(u)
+    z = np.linspace(-0.5, 0.5, 200001)
+    (c, c1), _, _ = ct._slave_curve(z, us, upto=1)
+    fold = c1[:, 0] <= 0
+    lo_ref, hi_ref = c[fold, 0].min() % W, c[fold, 0].max() % W
+    h = 1.0 / (ct.fold_samples * ct.slave.bx.n_elements)  # the samples' spacing in ζ
+    assert abs(lo - lo_ref) < h and abs(hi % W - hi_ref) < h and hi > lo
+    _, u_flat = _state(0.03)
+    assert ct.overhangs(u_flat) == []

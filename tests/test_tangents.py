@@ -12,27 +12,32 @@ from tribocell.solver import Stepper
 from tribocell.texture import FourierProfile
 
 
-def _contact_pair(mu, smoothing=0.0):
+def _contact_pair(mu, smoothing=0.0, penalty_gap="vertical"):
     W = 1.0
     hs = FourierProfile.sinusoid(0.3, W, True)
     hm = FourierProfile.sinusoid(0.04, W, False)
     slave = build_mesh(BodyMap(W, 0.6, hs, True), (4, 3), 2, 4)
     master = build_mesh(BodyMap(W, 0.6, hm, False, offset=hs.extremes()[1] - hm.extremes()[0]), (6, 9), 2, 3)
     n_s = 2 * slave.n_cp
-    return Contact(master, slave, n_s, 0, 4, mu, 50.0, 30.0, smoothing), n_s, n_s + 2 * master.n_cp
+    return Contact(master, slave, n_s, 0, 4, mu, 50.0, 30.0, smoothing, penalty_gap), n_s, n_s + 2 * master.n_cp
 
 
-@pytest.mark.parametrize("case", ["slip", "stick", "band"])
+@pytest.mark.parametrize("case", ["slip", "stick", "band", "normal"])
 def test_contact_tangent_matches_finite_differences(case):
     """``band``: a stick–slip corner rounded so widely (δ = 0.5, theory eq. 5.5b) that the
-    active nodes lie in the band, where the law blends stick and slip."""
-    ct, n_s, n = _contact_pair(0.3, 0.5 if case == "band" else 0.0)
+    active nodes lie in the band, where the law blends stick and slip. ``normal``: slip,
+    with ε_N scaled per node (theory eq. 5.4b) by the factors of the undeformed slave."""
+    ct, n_s, n = _contact_pair(0.3, 0.5 if case == "band" else 0.0, "normal" if case == "normal" else "vertical")
     rng = np.random.default_rng(1)
     u = 0.01 * rng.standard_normal(n)
     u[n_s::2] += 0.13  # slid by a fraction of a period
     st = ct.initial_state()
+    if case == "normal":
+        assert st.eps_scale.min() < 0.5 < st.eps_scale.max()  # the flanks' factors differ
+    else:
+        assert st.eps_scale is None
     st.lam_bar[:] = 0.1 * rng.random(ct.n_A)
-    if case in ("slip", "band"):
+    if case in ("slip", "band", "normal"):
         u[n_s + 1 :: 2] -= 0.05 if case == "slip" else 0.2
         st.t_bar[:] = 0.02 * rng.standard_normal(ct.n_A)
         st.zeta_n[:] = st.zeta + 0.02
@@ -43,7 +48,7 @@ def test_contact_tangent_matches_finite_differences(case):
     ev = ct.evaluate(u, st.copy())
     assert ev.active.any()
     d = ev.grads["dt_dtr"]
-    if case == "slip":
+    if case in ("slip", "normal"):
         assert (ev.active & ~ev.stick).any()
     elif case == "stick":
         assert ev.stick.any()

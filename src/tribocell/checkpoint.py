@@ -40,7 +40,7 @@ RESUMABLE = (
     "solver.steps_per_pass", "solver.newton_tol", "solver.max_newton", "solver.aug_tol",
     "solver.max_augmentations", "solver.min_step", "solver.max_correction", "solver.damping",
     "solver.contact_solver", "solver.alternate_iterations", "solver.snapshot_every",
-    "solver.penalty", "solver.penalty_tangent",  # the augmented Lagrangian's solution does not depend on them
+    "solver.penalty", "solver.penalty_tangent", "solver.penalty_gap",  # the augmented Lagrangian's solution does not depend on them
 )
 
 _BOOL_FIELDS = ("sliding", "regularized", "relaxed")
@@ -58,6 +58,8 @@ def save_checkpoint(stepper, path: str | Path, wall_seconds: float, status: str 
     st = stepper
     arrays = {"q": st.q, "v": st.v, "a": st.a, "lam_bar": st.cs.lam_bar, "t_bar": st.cs.t_bar,
               "zeta_n": st.cs.zeta_n, "zeta": st.cs.zeta}
+    if st.cs.eps_scale is not None:
+        arrays["eps_scale"] = st.cs.eps_scale
     for k, values in st.history.items():
         arrays[f"h_{k}"] = np.asarray(values, dtype=bool if k in _BOOL_FIELDS else float)
     if st.fields:
@@ -142,6 +144,13 @@ class Checkpoint:
         st.q, st.v, st.a = a["q"].copy(), a["v"].copy(), a["a"].copy()
         st.cs = ContactState(*(a[k].copy() for k in ("lam_bar", "t_bar", "zeta_n", "zeta")))
         st.U, st.p = m["U"], m["p"]
+        ct = st.model.contact
+        if ct.penalty_gap == "normal":  # ε_N's factors of the saved step (theory eq. 5.4b)
+            if "eps_scale" in a:
+                st.cs.eps_scale = a["eps_scale"].copy()
+            else:  # saved on the vertical gap, or before the factors were kept
+                ev = st.model.evaluate(st.q, st.U, st.p, st.cs.copy(), False)
+                st.cs.eps_scale = np.maximum(ev.contact.cos2, ct.min_eps_scale)
         missing = [k for k in st.history if f"h_{k}" not in a]
         if missing:
             raise ConfigError(f"cannot resume from {str(self.path)!r}: it has no history of {', '.join(missing)} "

@@ -67,12 +67,16 @@ class ContactState:
     t_bar: np.ndarray  # (n_A,) tangential multiplier estimates (MPa·µm)
     zeta_n: np.ndarray  # (n_q,) slave coordinate of each master point, last converged step
     zeta: np.ndarray  # (n_q,) current slave coordinate (warm start of the projection)
+    #: (n_A,) per-node factor of ε_N, from the last converged step (theory eq. 5.4b);
+    #: None: 1 everywhere
+    eps_scale: np.ndarray | None = None
     #: (active, stick, sign) held fixed while Newton would otherwise cycle between
     #: contact states (theory §7.2); None: states follow from the trial values
     frozen: tuple | None = None
 
     def copy(self) -> ContactState:
-        return ContactState(*(a.copy() for a in (self.lam_bar, self.t_bar, self.zeta_n, self.zeta)))
+        scale = None if self.eps_scale is None else self.eps_scale.copy()
+        return ContactState(*(a.copy() for a in (self.lam_bar, self.t_bar, self.zeta_n, self.zeta)), scale)
 
 
 @dataclass
@@ -96,6 +100,10 @@ class ContactEval:
     #: the weighted gaps g_A, these show what happens between them (theory §5.2)
     point_gap: np.ndarray | None = None
     point_x: np.ndarray | None = None
+    #: (n_A,) ε_N of each node in this evaluation (MPa/µm), and the mortar average of
+    #: cos²θ, θ the slave surface's inclination at the points (theory eq. 5.4b)
+    eps: np.ndarray | None = None
+    cos2: np.ndarray | None = None
 
     @property
     def deepest(self) -> tuple[float, float]:
@@ -125,9 +133,13 @@ class Contact:
     """
 
     def __init__(self, master: BodyMesh, slave: BodyMesh, dof0_master: int, dof0_slave: int,
-                 n_points: int, mu: float, eps_n: float, eps_t: float, smoothing: float = 0.0):
+                 n_points: int, mu: float, eps_n: float, eps_t: float, smoothing: float = 0.0,
+                 penalty_gap: str = "vertical"):
         self.master, self.slave = master, slave
         self.mu, self.eps_n, self.eps_t = mu, eps_n, eps_t
+        #: "normal": ε_N scaled per node by cos²θ of the last converged step, a uniform
+        #: stiffness on the normal gap; "vertical": ε_N on the vertical gap (eq. 5.4b)
+        self.penalty_gap = penalty_gap
         self.smoothing = smoothing  # δ of friction_law
         self.W = master.map.width
         p = master.bx.degree
@@ -154,9 +166,28 @@ class Contact:
         self.ps1 = slave.bx.degree + 1
 
     # ------------------------------------------------------------------ state
+    #: the smallest factor of ε_N (theory eq. 5.4b): a node over a vertical flank keeps
+    #: a thousandth of the penalty
+    min_eps_scale = 1e-3
+
     def initial_state(self) -> ContactState:
         z = self.A0[:, 0] / self.W
-        return ContactState(np.zeros(self.n_A), np.zeros(self.n_A), z.copy(), z.copy())
+        st = ContactState(np.zeros(self.n_A), np.zeros(self.n_A), z.copy(), z.copy())
+        c1 = self.slave.map.surface(z, 1)  # the undeformed slave under each point
+        self.commit(st, self._nodal(c1[:, 0] ** 2 / (c1[:, 0] ** 2 + c1[:, 1] ** 2)))
+        return st
+
+    def _nodal(self, v):
+        """Σ_q W_qA v_q per node A (np.bincount: much faster than np.add.at)."""
+        return np.bincount(self.im.ravel(), weights=(self.Wq * v[:, None]).ravel(), minlength=self.n_A)
+
+    def commit(self, state: ContactState, cos2):
+        """A converged step: its slave coordinates become the last step's, and ε_N's
+        per-node factor is set from ``cos2`` (ContactEval.cos2) where the penalty acts on
+        the normal gap (theory eq. 5.4b)."""
+        state.zeta_n[:] = state.zeta
+        if self.penalty_gap == "normal":
+            state.eps_scale = np.maximum(cos2, self.min_eps_scale)
 
     # ------------------------------------------------------------ kinematics
     def _surface_dofs(self, u):
@@ -228,6 +259,31 @@ class Contact:
         cx = np.concatenate([c[:, 0] - self.W, c[:, 0], c[:, 0] + self.W])
         cy = np.tile(c[:, 1], 3)
         return z, cx, cy
+
+    def overhangs(self, u) -> list[tuple[float, float]]:
+        """The x-ranges (µm, in [0, W) at their start) over which the deformed slave
+        surface overhangs (c'_x ≤ 0 at the samples of :meth:`project`): where c_x(ζ) = x
+        has several roots."""
+        _, us = self._surface_dofs(u)
+        n = self.fold_samples * self.slave.bx.n_elements
+        (c, c1), _, _ = self._slave_curve((np.arange(n) + 0.5) / n, us, upto=1)
+        fold = c1[:, 0] <= 0
+        if not fold.any():
+            return []
+        if fold.all():
+            return [(0.0, self.W)]
+        k = int(np.argmin(fold))  # start the scan on a sample that is no fold
+        order = np.roll(np.arange(n), -k)
+        cx = c[order, 0] + np.where(order < k, self.W, 0.0)  # unwrapped along the scan
+        out, run = [], []
+        for i, f in enumerate([*fold[order], False]):  # a last no-fold closes a final run
+            if f:
+                run.append(i)
+            elif run:
+                lo, hi = cx[run[-1]], cx[run[0]]  # c_x falls along the run
+                out.append((lo % self.W, lo % self.W + (hi - lo)))
+                run = []
+        return out
 
     def _topmost(self, x, us, grid, tol):
         """The topmost root ζ of c_x(ζ) = x for every x (µm, unwrapped): bracketed on the
@@ -302,16 +358,12 @@ class Contact:
         Y = (cx1[:, None] * dax_m_dcx + cy1[:, None] * day_m_dcy) / l2[:, None]
 
         # nodal (mortar) quantities
-        Wq = self.Wq
-        nA = self.n_A
-        im = self.im.ravel()
-
-        def nodal(v):  # Σ_q W_qA v_q (np.bincount: much faster than np.add.at)
-            return np.bincount(im, weights=(Wq * v[:, None]).ravel(), minlength=nA)
-
+        Wq, nA = self.Wq, self.n_A
+        nodal = self._nodal
         g_A, s_A, k_A = nodal(gq), nodal(zeta - state.zeta_n), nodal(kq)
 
-        lam_tr = state.lam_bar - self.eps_n * g_A
+        eps_A = self.eps_n * (1.0 if state.eps_scale is None else state.eps_scale) * np.ones(nA)
+        lam_tr = state.lam_bar - eps_A * g_A
         t_tr = state.t_bar + self.eps_t * s_A
         if state.frozen is None:
             active = lam_tr > 0
@@ -342,7 +394,7 @@ class Contact:
                 return np.bincount(gidx, weights=w, minlength=nA * n_c).reshape(nA, n_c)
 
             Gg, Gs, Gk, GY = nodal_grad(dg), nodal_grad(Z), nodal_grad(dk), nodal_grad(Y)
-            Glam = -self.eps_n * Gg * active[:, None]
+            Glam = -eps_A[:, None] * Gg * active[:, None]
             # ∂t = (∂t/∂t_tr) ε_T ∇s + (∂t/∂limit) μ (κ ∇λ + λ ∇κ)
             Gt = d_tr[:, None] * (self.eps_t * Gs) + d_lim[:, None] * (self.mu * (k_A[:, None] * Glam + lam[:, None] * Gk))
             mcol = self.m[:, None]
@@ -362,4 +414,5 @@ class Contact:
             hidx = (ldof[:, :, None] * n_c + ldof[:, None, :]).ravel()
             K += np.bincount(hidx, weights=Hq.ravel(), minlength=n_c * n_c).reshape(n_c, n_c)
             grads = {"g": Gg, "s": Gs, "k": Gk, "Y": GY, "t": Gt, "dt_dtr": d_tr, "dt_dlim": d_lim}
-        return ContactEval(f, K, lam, t, g_A, s_A, k_A, active, stick, self.m, grads, gq, a[:, 0])
+        return ContactEval(f, K, lam, t, g_A, s_A, k_A, active, stick, self.m, grads, gq, a[:, 0],
+                           eps_A, nodal(cx1**2 / l2))

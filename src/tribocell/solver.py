@@ -465,7 +465,6 @@ class SemiSmooth:
         c = ev.contact
         G = c.grads
         mu = self.newton.model.contact.mu
-        eps_n = self.newton.model.contact.eps_n
         act = c.active.astype(float)
         stick = G["dt_dtr"]  # ∂t̂/∂t̄: 1 on stick nodes (between 0 and 1 in the rounded band)
         ok, n, nA = self._ok, self.n, self.nA
@@ -473,12 +472,13 @@ class SemiSmooth:
         m = c.m
         B_lam = (m[:, None] * (-G["g"] * act[:, None] + G["Y"] * dsl[:, None]))[:, ok]  # (nA, n_ok)
         B_t = (m[:, None] * G["Y"] * stick[:, None])[:, ok]
-        D_lu = (eps_n * G["g"] * act[:, None])[:, ok]
         D_tu = -G["t"][:, ok]
-        # constraint rows divided by the penalties (C_N/ε_N, C_T/ε_T): the same Newton step,
-        # but entries of the size of the gap and slip gradients, not 1e4–1e5 times larger
-        sn, st = 1.0 / eps_n, 1.0 / self.newton.model.contact.eps_t
-        data = [ev.K.data, B_lam.ravel(), B_t.ravel(), sn * D_lu.ravel(), st * D_tu.ravel(), sn * (1.0 - act),
+        # constraint rows divided by the penalties (C_N,A/ε_N,A, C_T/ε_T): the same Newton
+        # step, but entries of the size of the gap and slip gradients (∂C_N,A/∂u = ε_N,A ∇g_A
+        # on active nodes), not 1e4–1e5 times larger
+        sn, st = 1.0 / c.eps, 1.0 / self.newton.model.contact.eps_t
+        D_lu_scaled = (G["g"] * act[:, None])[:, ok]
+        data = [ev.K.data, B_lam.ravel(), B_t.ravel(), D_lu_scaled.ravel(), st * D_tu.ravel(), sn * (1.0 - act),
                 -st * dsl, st * (1.0 - stick)]
         N = n + 2 * nA
         J = sp.csr_matrix((np.concatenate(data), (self._rows, self._cols)), shape=(N, N))
@@ -511,7 +511,7 @@ class SemiSmooth:
                 break
             J = self._jacobian(ev)
             c = nw.model.contact
-            dx = -nw.linear_solve(self.linear, J, np.concatenate([ev.R, CN / c.eps_n, CT / c.eps_t]))
+            dx = -nw.linear_solve(self.linear, J, np.concatenate([ev.R, CN / ev.contact.eps, CT / c.eps_t]))
             if not np.all(np.isfinite(dx)):
                 return StepOutcome(q, ev, it, False, "singular tangent (NaN in the Newton update)", [res])
             dq, dl, dt = dx[: self.n], dx[self.n : self.n + nA], dx[self.n + nA :]
@@ -706,7 +706,7 @@ class Stepper:
 
     def _commit(self, out: StepOutcome, cs, U, p, sliding, relaxed=False):
         ev = out.ev
-        cs.zeta_n[:] = cs.zeta
+        self.model.contact.commit(cs, ev.contact.cos2)
         dt = abs(U - self.U) / self.velocity
         if self._inertia is not None:
             self.a = self._inertia.accel(out.q)
@@ -889,7 +889,7 @@ class Stepper:
                         if s > 1e3 * s0:
                             break
                     continue
-                cs.zeta_n[:] = cs.zeta
+                self.model.contact.commit(cs, out.ev.contact.cos2)
                 self.cs = cs
                 pull = flow.pull(out.q)
                 rec["pseudo_steps"] += 1
@@ -1087,7 +1087,7 @@ class Stepper:
                 continue
             how = " with inertia regularization" if self.dynamic else ""
             where = f"at step {len(self.history['time'])}, {self.where()}"
-            why = self._compression_clause() + self._stability_clause(min_step)
+            why = self._compression_clause() + self._overhang_clause() + self._stability_clause(min_step)
             if crawl:
                 raise SolverFailure(f"stalled{how} {where}: {self._crawl_window} converged steps advanced "
                                     f"less than one base step ({base:.3g} µm){why}")
@@ -1115,6 +1115,32 @@ class Stepper:
             why += (": the particle is collapsing, as a near-void does under this pressure; "
                     "the model has no contact between the walls of a closing cavity")
         return why
+
+    def _overhang_clause(self) -> str:
+        """'; <the slave overhangs under the contact>' where, in the last converged state,
+        active contact nodes have points over an overhang of the slave surface (theory
+        §5.1), or ''."""
+        m = self.model
+        ct = m.contact
+        try:
+            ranges = ct.overhangs(m.expand(self.q, self.U))
+            if not ranges:
+                return ""
+            ev = m.evaluate(self.q, self.U, self.p, self.cs.copy(), False).contact
+        except FloatingPointError:
+            return ""
+        x = ev.point_x % self.W
+        over = np.zeros(len(x), bool)
+        for lo, hi in ranges:
+            over |= ((x - lo) % self.W) <= hi - lo
+        nodes = np.unique(ct.im[over])
+        nodes = nodes[ev.active[nodes]]
+        if nodes.size == 0:
+            return ""
+        where = ", ".join(f"x = {lo:.4g}–{hi:.4g} µm" for lo, hi in ranges)
+        return (f"; the slave surface overhangs ({where}: a slave flank leaned over) under "
+                f"{nodes.size} active contact node(s): the vertical gap jumps at the overhang's edge, "
+                "which the vertical projection onto the slave cannot resolve (theory §5.1)")
 
     def _stability_clause(self, min_step: float) -> str:
         """'; <snap or numerical failure>' for a sliding failure (theory §7.10), or ''.
