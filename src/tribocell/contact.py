@@ -247,12 +247,17 @@ class Contact:
             raise FloatingPointError("slave surface folded (c'_x ≤ 0) under a master point")
         return a, um, us
 
-    def _sampled_curve(self, us, force=False):
-        """(ζ, c_x, c_y) of the deformed slave sampled over [−1, 2), or None when
-        c'_x > 0 at every sample (no fold found) and not ``force``."""
+    def _samples(self, us):
+        """ζ ∈ [0, 1) at :attr:`fold_samples` per slave element, with c and c' there."""
         n = self.fold_samples * self.slave.bx.n_elements
         s = (np.arange(n) + 0.5) / n
         (c, c1), _, _ = self._slave_curve(s, us, upto=1)
+        return s, c, c1
+
+    def _sampled_curve(self, us, force=False):
+        """(ζ, c_x, c_y) of the deformed slave sampled over [−1, 2), or None when
+        c'_x > 0 at every sample (no fold found) and not ``force``."""
+        s, c, c1 = self._samples(us)
         if not force and np.all(c1[:, 0] > 0):
             return None
         z = np.concatenate([s - 1.0, s, s + 1.0])
@@ -265,8 +270,8 @@ class Contact:
         surface overhangs (c'_x ≤ 0 at the samples of :meth:`project`): where c_x(ζ) = x
         has several roots."""
         _, us = self._surface_dofs(u)
-        n = self.fold_samples * self.slave.bx.n_elements
-        (c, c1), _, _ = self._slave_curve((np.arange(n) + 0.5) / n, us, upto=1)
+        _, c, c1 = self._samples(us)
+        n = len(c)
         fold = c1[:, 0] <= 0
         if not fold.any():
             return []
@@ -301,11 +306,10 @@ class Contact:
         h = np.where(up, cy[None, :-1] + t * (cy[None, 1:] - cy[None, :-1]), -np.inf)
         j = np.argmax(h, axis=1)
         lo, hi = z[j].copy(), z[j + 1].copy()
-        x_target = xr
         while np.max(hi - lo) > tol:
             mid = 0.5 * (lo + hi)
             (c,), _, _ = self._slave_curve(mid, us, upto=0)
-            below = c[:, 0] < x_target
+            below = c[:, 0] < xr
             lo = np.where(below, mid, lo)
             hi = np.where(below, hi, mid)
         return k + 0.5 * (lo + hi)
