@@ -6,6 +6,8 @@ topmost root, the surface seen from above; a fold under an open gap leaves the c
 forces as they are.
 """
 
+from types import SimpleNamespace
+
 import numpy as np
 
 from tribocell.contact import Contact
@@ -24,13 +26,13 @@ def _pair():
     return Contact(master, slave, n_s, 0, 4, 0.3, 50.0, 30.0), n_s, n_s + 2 * master.n_cp
 
 
-def _fold_field(ct, amplitude):
+def _fold_field(ct, amplitude, centre=0.0):
     """Slave surface x-displacements (per surface control point) ≈ −A sin(2πζ) e^{−(d/0.12)²},
     d the periodic distance to the valley at ζ = 0: a fold there when A is large enough,
     and the slave's surface over |d| > 0.3 (around its peak) exactly as it was."""
     s = np.linspace(0.0, 1.0, 400, endpoint=False)
-    d = (s + 0.5) % 1.0 - 0.5
-    target = -amplitude * np.sin(2 * np.pi * s) * np.exp(-((d / 0.12) ** 2))
+    d = (s - centre + 0.5) % 1.0 - 0.5
+    target = -amplitude * np.sin(2 * np.pi * d) * np.exp(-((d / 0.12) ** 2))
     B = ct.slave.bx.dense(s)
     # only the control points whose support lies within |d| < 0.3: the peak stays exactly
     local = np.array([np.all(np.abs(d[B[:, b] != 0]) < 0.3) for b in range(B.shape[1])])
@@ -39,12 +41,12 @@ def _fold_field(ct, amplitude):
     return x
 
 
-def _state(amplitude, press=0.05):
+def _state(amplitude, press=0.05, centre=0.0):
     ct, n_s, n = _pair()
     u = np.zeros(n)
     u[n_s + 1 :: 2] -= press  # the master pressed onto the slave's peak
     ss = ct.slave.surface_row
-    u[2 * ss] = _fold_field(ct, amplitude)
+    u[2 * ss] = _fold_field(ct, amplitude, centre)
     return ct, u
 
 
@@ -137,3 +139,50 @@ def test_overhangs_gives_the_x_range_of_the_fold():
     assert abs(lo - lo_ref) < h and abs(hi % W - hi_ref) < h and hi > lo
     _, u_flat = _state(0.03)
     assert ct.overhangs(u_flat) == []
+
+
+def _leaned_state(amplitude=0.2, press=0.05):
+    """The slave's peak (ζ = 0.5) pushed right by ≈ A e^{−(d/0.1)²}: its right flank
+    overhangs, as a dragged asperity's lee flank does, under the pressed master."""
+    ct, n_s, n = _pair()
+    u = np.zeros(n)
+    u[n_s + 1 :: 2] -= press
+    s = np.linspace(0.0, 1.0, 400, endpoint=False)
+    d = s - 0.5
+    B = ct.slave.bx.dense(s)
+    local = np.array([np.all(np.abs(d[B[:, b] != 0]) < 0.35) for b in range(B.shape[1])])
+    x = np.zeros(B.shape[1])
+    x[local] = np.linalg.lstsq(B[:, local], amplitude * np.exp(-((d / 0.1) ** 2)), rcond=None)[0]
+    u[2 * ct.slave.surface_row] = x
+    return ct, u
+
+
+def test_a_failure_names_an_overhang_under_active_contact_nodes():
+    """The stop message's clause (solver.Stepper._overhang_clause) on the contact alone:
+    a leaned peak's overhang under the pressed master is named with its x-range; a fold
+    at the valley, under an open gap, is not."""
+    from tribocell.solver import Stepper
+
+    def clause(ct, u):
+        model = SimpleNamespace(contact=ct, expand=lambda q, U: q,
+                                evaluate=lambda q, U, p, cs, want: SimpleNamespace(contact=ct.evaluate(q, cs, want)))
+        st = SimpleNamespace(model=model, q=u, U=0.0, p=1.0, cs=ct.initial_state(), W=W)
+        return Stepper._overhang_clause(st)
+
+    ct, u = _leaned_state()
+    (lo, hi), = ct.overhangs(u)
+    assert 0.6 < lo < hi < 0.75  # right of the peak: its lee flank
+    why = clause(ct, u)
+    assert "overhangs" in why and f"x = {lo:.4g}–{hi:.4g} µm" in why and "active contact node" in why
+    assert clause(*_state(0.2)) == ""
+
+
+def test_projection_over_a_leaned_flank_takes_the_topmost_root():
+    ct, u = _leaned_state()
+    (lo, hi), = ct.overhangs(u)
+    st = ct.initial_state()
+    a, _, us = ct.project(u, st)
+    (c, c1), _, _ = ct._slave_curve(st.zeta, us, upto=1)
+    over = ((a[:, 0] % W) > lo) & ((a[:, 0] % W) < hi)
+    assert over.sum() >= 3 and np.all(c1[over, 0] > 0)
+    np.testing.assert_allclose((a[:, 1] - c[:, 1])[over], _brute_topmost_gap(ct, u, a[over]), atol=1e-7)
