@@ -173,3 +173,38 @@ def test_the_progress_bar_shows_the_step_while_it_is_cut_back(capsys):
     du = np.diff(r.steps["slide"][r.sliding])
     assert min(steps) == pytest.approx(du.min() / du.max(), rel=0.05)  # the deepest cut-back shows
     assert len(steps) > int(r.sliding.sum())  # refreshed after failed steps as well as on progress
+
+
+def test_a_run_resumed_with_the_closest_point_projection_goes_on_from_its_state(tmp_path):
+    """``solver.projection`` may change on resume (theory §5.9): the saved state's points
+    are projected anew, the slip of the next step starts there, and the slide goes on to
+    the AFC of a run with the vertical projection throughout (they differ by 1.7e-5 on
+    this cell when run apart)."""
+    from test_physics import REL_PROJECTION
+
+    path = tmp_path / CHECKPOINT_FILE
+    first = simulate(cell(GENTLE, **{"loading.passes": 0.5}), checkpoint=path)
+    assert first.converged, first.status
+    ck = load_checkpoint(path)
+    cfg = ck.config.with_overrides({"solver.projection": "normal", "loading.passes": 1.25})
+    # restored: the last step's slave coordinates are the closest points of its state
+    from tribocell.model import Model
+
+    model = Model(cfg.resolve(), top=cfg.loading.top)
+    st = Stepper(model, cfg.resolve())
+    ck.restore(st)
+    ct = model.contact
+    u = model.expand(st.q, st.U)
+    um, us = ct._surface_dofs(u)
+    a = ct.A0 + np.einsum("qa,qak->qk", ct.Nm, um[ct.im])
+    (c, c1), _, _ = ct._slave_curve(st.cs.zeta_n, us, upto=1)
+    assert np.max(np.abs(np.sum((a - c) * c1, axis=1))) < 1e-10
+    assert np.max(np.abs(st.cs.zeta_n - ck.arrays["zeta_n"])) > 1e-6  # not the vertical roots
+    resumed = simulate(cfg, resume=ck)
+    assert resumed.converged, resumed.status
+    assert resumed.n_steps > first.n_steps
+    whole = simulate(cell(GENTLE))
+    assert summarize(resumed)["afc"] == pytest.approx(summarize(whole)["afc"], rel=REL_PROJECTION)
+    # the first resumed step starts from the saved state: no jump in the signal
+    k = first.n_steps
+    assert abs(resumed.steps["mfc"][k] - whole.steps["mfc"][k]) < 1e-3

@@ -21,18 +21,20 @@ def gentle():
     return simulate(cell(GENTLE))
 
 
-def test_flat_on_flat_gives_mfc_equal_mu():
-    r = simulate(cell(FLAT, **{"interface.mu": 0.2}))
+@pytest.mark.parametrize("projection", ["vertical", "normal"])
+def test_flat_on_flat_gives_mfc_equal_mu(projection):
+    r = simulate(cell(FLAT, **{"interface.mu": 0.2, "solver.projection": projection}))
     assert r.converged, r.status
     mfc = r.steps["mfc"][_steady(r)]
     assert len(mfc) >= 3
     assert np.allclose(mfc, 0.2, atol=1e-8)
 
 
-def test_frictionless_unilateral_gives_zero_mfc():
+@pytest.mark.parametrize("projection", ["vertical", "normal"])
+def test_frictionless_unilateral_gives_zero_mfc(projection):
     # 7 steps per pass: the slide is not a multiple of the element size, so this is
     # translation invariance up to discretization, not by coincidence of the mesh
-    r = simulate(cell(GENTLE, **{"interface.mu": 0.0, "loading.steps_per_pass": 7}))
+    r = simulate(cell(GENTLE, **{"interface.mu": 0.0, "loading.steps_per_pass": 7, "solver.projection": projection}))
     assert r.converged, r.status
     assert np.max(np.abs(r.steps["mfc"][r.sliding])) < 1e-4
 
@@ -97,6 +99,19 @@ def test_the_penalty_on_the_vertical_gap_gives_the_same_afc(gentle):
     vertical = simulate(cell(GENTLE, **{"solver.penalty_gap": "vertical"}))
     assert vertical.converged, vertical.status
     assert summarize(vertical)["afc"] == pytest.approx(summarize(gentle)["afc"], rel=1e-5)
+
+
+#: the two projections' AFC on the gentle cell: measured 1.7e-5 apart (session 17)
+REL_PROJECTION = 1e-4
+
+
+def test_the_closest_point_projection_gives_the_same_afc(gentle):
+    """Theory §5.9: the normal gap and the vertical one vanish together, so the two
+    projections differ only in how the mortar constraints weigh the gap between the
+    contact points."""
+    normal = simulate(cell(GENTLE, **{"solver.projection": "normal"}))
+    assert normal.converged, normal.status
+    assert summarize(normal)["afc"] == pytest.approx(summarize(gentle)["afc"], rel=REL_PROJECTION)
 
 
 def test_rounding_the_stick_slip_corner_leaves_afc_unchanged(gentle):

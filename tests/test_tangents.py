@@ -12,22 +12,28 @@ from tribocell.solver import Stepper
 from tribocell.texture import FourierProfile
 
 
-def _contact_pair(mu, smoothing=0.0, penalty_gap="vertical"):
+def _contact_pair(mu, smoothing=0.0, penalty_gap="vertical", projection="vertical"):
     W = 1.0
     hs = FourierProfile.sinusoid(0.3, W, True)
     hm = FourierProfile.sinusoid(0.04, W, False)
     slave = build_mesh(BodyMap(W, 0.6, hs, True), (4, 3), 2, 4)
     master = build_mesh(BodyMap(W, 0.6, hm, False, offset=hs.extremes()[1] - hm.extremes()[0]), (6, 9), 2, 3)
     n_s = 2 * slave.n_cp
-    return Contact(master, slave, n_s, 0, 4, mu, 50.0, 30.0, smoothing, penalty_gap), n_s, n_s + 2 * master.n_cp
+    return (Contact(master, slave, n_s, 0, 4, mu, 50.0, 30.0, smoothing, penalty_gap, projection),
+            n_s, n_s + 2 * master.n_cp)
 
 
-@pytest.mark.parametrize("case", ["slip", "stick", "band", "normal"])
+@pytest.mark.parametrize("case", ["slip", "stick", "band", "normal", "closest-slip", "closest-stick"])
 def test_contact_tangent_matches_finite_differences(case):
     """``band``: a stick–slip corner rounded so widely (δ = 0.5, theory eq. 5.5b) that the
     active nodes lie in the band, where the law blends stick and slip. ``normal``: slip,
-    with ε_N scaled per node (theory eq. 5.4b) by the factors of the undeformed slave."""
-    ct, n_s, n = _contact_pair(0.3, 0.5 if case == "band" else 0.0, "normal" if case == "normal" else "vertical")
+    with ε_N scaled per node (theory eq. 5.4b) by the factors of the undeformed slave.
+    ``closest-*``: the closest-point projection and the normal gap (theory §5.9)."""
+    closest = case.startswith("closest")
+    ct, n_s, n = _contact_pair(0.3, 0.5 if case == "band" else 0.0, "normal" if case == "normal" else "vertical",
+                               "normal" if closest else "vertical")
+    if closest:
+        case = case.split("-")[1]
     rng = np.random.default_rng(1)
     u = 0.01 * rng.standard_normal(n)
     u[n_s::2] += 0.13  # slid by a fraction of a period

@@ -41,6 +41,7 @@ RESUMABLE = (
     "solver.max_augmentations", "solver.min_step", "solver.max_correction", "solver.damping",
     "solver.contact_solver", "solver.alternate_iterations", "solver.snapshot_every",
     "solver.penalty", "solver.penalty_tangent", "solver.penalty_gap",  # the augmented Lagrangian's solution does not depend on them
+    "solver.projection",  # the saved state is projected anew (theory §5.9)
 )
 
 _BOOL_FIELDS = ("sliding", "regularized", "relaxed")
@@ -145,10 +146,15 @@ class Checkpoint:
         st.cs = ContactState(*(a[k].copy() for k in ("lam_bar", "t_bar", "zeta_n", "zeta")))
         st.U, st.p = m["U"], m["p"]
         ct = st.model.contact
-        if ct.penalty_gap == "normal":  # ε_N's factors of the saved step (theory eq. 5.4b)
+        if self.config.solver.projection != ct.projection:
+            # resumed with the other projection (theory §5.9): the saved state's points
+            # find the slave the new way, and the next step's slip starts there
+            ct.project(st.model.expand(st.q, st.U), st.cs)
+            st.cs.zeta_n[:] = st.cs.zeta
+        if ct.penalty_gap == "normal" and ct.projection == "vertical":  # ε_N's factors (theory eq. 5.4b)
             if "eps_scale" in a:
                 st.cs.eps_scale = a["eps_scale"].copy()
-            else:  # saved on the vertical gap, or before the factors were kept
+            else:  # saved on the vertical gap, with the other projection, or before the factors were kept
                 ev = st.model.evaluate(st.q, st.U, st.p, st.cs.copy(), False)
                 st.cs.eps_scale = np.maximum(ev.contact.cos2, ct.min_eps_scale)
         missing = [k for k in st.history if f"h_{k}" not in a]

@@ -226,6 +226,11 @@ class Solver(_Model):
     #: the last step, the same stiffness on every flank; "vertical", ε_N on the vertical
     #: gap, so ε_N/cos²θ on the normal one
     penalty_gap: Literal["normal", "vertical"] = "normal"
+    #: how master points find the slave (theory §5.1, §5.9): "vertical", straight down,
+    #: the gap vertical (needs the deformed slave surface to be a graph where the master
+    #: touches it); "normal", the closest point, the gap normal (follows a slave flank
+    #: that leans over); an option, verified by tests, not yet by the studies
+    projection: Literal["vertical", "normal"] = "vertical"
     store_fields: bool = False  # keep the displacement field of the steps (snapshots, VTK)
     snapshot_every: Count = 1  # with store_fields: every k-th step goes to result.nc (and the last)
     #: "uzawa": Newton with fixed multipliers, then update them; "semismooth": one Newton

@@ -134,12 +134,15 @@ class Contact:
 
     def __init__(self, master: BodyMesh, slave: BodyMesh, dof0_master: int, dof0_slave: int,
                  n_points: int, mu: float, eps_n: float, eps_t: float, smoothing: float = 0.0,
-                 penalty_gap: str = "vertical"):
+                 penalty_gap: str = "vertical", projection: str = "vertical"):
         self.master, self.slave = master, slave
         self.mu, self.eps_n, self.eps_t = mu, eps_n, eps_t
         #: "normal": ε_N scaled per node by cos²θ of the last converged step, a uniform
         #: stiffness on the normal gap; "vertical": ε_N on the vertical gap (eq. 5.4b)
         self.penalty_gap = penalty_gap
+        #: "vertical": ζ with c_x(ζ) = a_x and the vertical gap (theory §5.1–5.2);
+        #: "normal": the closest point, (a − c)·c' = 0, and the normal gap (§5.9)
+        self.projection = projection
         self.smoothing = smoothing  # δ of friction_law
         self.W = master.map.width
         p = master.bx.degree
@@ -173,6 +176,9 @@ class Contact:
     def initial_state(self) -> ContactState:
         z = self.A0[:, 0] / self.W
         st = ContactState(np.zeros(self.n_A), np.zeros(self.n_A), z.copy(), z.copy())
+        if self.projection == "normal":  # the closest points of the undeformed surfaces
+            self._project_normal(self.A0, np.zeros((self.slave.bx.n_functions, 2)), st.zeta)
+            st.zeta_n[:] = st.zeta
         c1 = self.slave.map.surface(z, 1)  # the undeformed slave under each point
         self.commit(st, self._nodal(c1[:, 0] ** 2 / (c1[:, 0] ** 2 + c1[:, 1] ** 2)))
         return st
@@ -186,7 +192,7 @@ class Contact:
         per-node factor is set from ``cos2`` (ContactEval.cos2) where the penalty acts on
         the normal gap (theory eq. 5.4b)."""
         state.zeta_n[:] = state.zeta
-        if self.penalty_gap == "normal":
+        if self.penalty_gap == "normal" and self.projection == "vertical":
             state.eps_scale = np.maximum(cos2, self.min_eps_scale)
 
     # ------------------------------------------------------------ kinematics
@@ -226,6 +232,9 @@ class Contact:
         um, us = self._surface_dofs(u)
         a = self.A0 + np.einsum("qa,qak->qk", self.Nm, um[self.im])
         zeta = state.zeta
+        if self.projection == "normal":
+            self._project_normal(a, us, zeta, tol, maxit)
+            return a, um, us
         grid = self._sampled_curve(us)
         if grid is None:  # a graph: Newton, warm-started
             z = zeta.copy()
@@ -246,6 +255,43 @@ class Contact:
         if np.any(c1[:, 0] <= 0):  # only exactly on a fold's edge
             raise FloatingPointError("slave surface folded (c'_x ≤ 0) under a master point")
         return a, um, us
+
+    def _project_normal(self, a, us, zeta, tol=1e-13, maxit=50):
+        """Closest points (theory §5.9), in place: ζ with F = (a − c(ζ))·c'(ζ) = 0.
+
+        Newton, ζ ← ζ + F/D with D = |c'|² − (a − c)·c'' (> 0 at a minimum of the
+        distance), warm-started from ``zeta``; a point where Newton meets D ≤ 0 (beyond a
+        centre of curvature: over a valley, far up) or does not converge restarts from the
+        nearest of the sampled slave points (16 per element).
+        """
+        bad = self._newton_normal(a, us, zeta, tol, maxit)
+        if bad.any():
+            s, c, _ = self._samples(us)
+            k = np.floor(a[bad, 0] / self.W)
+            xr = a[bad, 0] - k * self.W
+            z = np.concatenate([s - 1.0, s, s + 1.0])
+            cx = np.concatenate([c[:, 0] - self.W, c[:, 0], c[:, 0] + self.W])
+            cy = np.tile(c[:, 1], 3)
+            d2 = (cx[None, :] - xr[:, None]) ** 2 + (cy[None, :] - a[bad, 1][:, None]) ** 2
+            zb = k + z[np.argmin(d2, axis=1)]
+            if self._newton_normal(a[bad], us, zb, tol, maxit).any():
+                raise FloatingPointError("closest-point projection onto the slave did not converge")
+            zeta[bad] = zb
+
+    def _newton_normal(self, a, us, zeta, tol, maxit):
+        """Newton of :meth:`_project_normal` on all points (in place); True where it failed."""
+        bad = np.zeros(len(zeta), bool)
+        for _ in range(maxit):
+            (c, c1, c2), _, _ = self._slave_curve(zeta, us, upto=2)
+            r = a - c
+            F = np.sum(r * c1, axis=1)
+            D = np.sum(c1 * c1, axis=1) - np.sum(r * c2, axis=1)
+            bad |= D <= 0
+            dz = np.where(bad, 0.0, np.clip(F / np.where(bad, 1.0, D), -0.1, 0.1))
+            zeta += dz
+            if np.max(np.abs(dz)) < tol:
+                return bad
+        return bad | (np.abs(dz) >= tol)
 
     def _samples(self, us):
         """ζ ∈ [0, 1) at :attr:`fold_samples` per slave element, with c and c' there."""
@@ -346,16 +392,32 @@ class Contact:
         dc1y = vec(slave_y=M1)  # ∇ c'_y^u
         cx1, cy1 = c1[:, 0], c1[:, 1]
         cx2, cy2 = c2[:, 0], c2[:, 1]
-        fp = cy1 / cx1  # slope of the deformed slave surface
-        # eq. 5.6: ζ, g and their first and second derivatives per point
-        Z = dax_m_dcx / cx1[:, None]
-        gq = a[:, 1] - c[:, 1]
-        dg = day_m_dcy - fp[:, None] * dax_m_dcx
         l2 = cx1**2 + cy1**2
-        kq = l2 / cx1
-        Dcx1 = cx2[:, None] * Z + dc1x
-        Dcy1 = cy2[:, None] * Z + dc1y
-        dk = 2.0 * (cx1[:, None] * Dcx1 + cy1[:, None] * Dcy1) / cx1[:, None] - (l2 / cx1**2)[:, None] * Dcx1
+        normal = self.projection == "normal"
+        if normal:  # theory §5.9: the closest point and the normal gap
+            l = np.sqrt(l2)
+            nx, ny = -cy1 / l, cx1 / l  # unit outward normal of the slave
+            rx, ry = a[:, 0] - c[:, 0], a[:, 1] - c[:, 1]
+            gq = nx * rx + ny * ry
+            kc = nx * cx2 + ny * cy2  # ν·c''
+            D = l2 - gq * kc
+            Z = (cx1[:, None] * dax_m_dcx + cy1[:, None] * day_m_dcy
+                 + rx[:, None] * dc1x + ry[:, None] * dc1y) / D[:, None]
+            dg = nx[:, None] * dax_m_dcx + ny[:, None] * day_m_dcy
+            kq = l
+            Dcx1 = cx2[:, None] * Z + dc1x
+            Dcy1 = cy2[:, None] * Z + dc1y
+            dk = (cx1[:, None] * Dcx1 + cy1[:, None] * Dcy1) / l[:, None]
+        else:
+            fp = cy1 / cx1  # slope of the deformed slave surface
+            # eq. 5.6: ζ, g and their first and second derivatives per point
+            Z = dax_m_dcx / cx1[:, None]
+            gq = a[:, 1] - c[:, 1]
+            dg = day_m_dcy - fp[:, None] * dax_m_dcx
+            kq = l2 / cx1
+            Dcx1 = cx2[:, None] * Z + dc1x
+            Dcy1 = cy2[:, None] * Z + dc1y
+            dk = 2.0 * (cx1[:, None] * Dcx1 + cy1[:, None] * Dcy1) / cx1[:, None] - (l2 / cx1**2)[:, None] * Dcx1
         # friction acts along the slave tangent τ = c'/|c'|: its virtual slip (in ζ
         # units) is Y·δu = c'·(δa − δc)/|c'|², equal to δζ on the contact manifold
         # but without a normal component off it (eq. 5.6b)
@@ -404,10 +466,16 @@ class Contact:
             mcol = self.m[:, None]
             K = -(Gg * mcol).T @ Glam + (GY * mcol).T @ Gt
             # curvature terms Σ_q w_q (−λ(q) ∇²g_q + t(q) ∇²ζ_q), eq. 5.7
-            Cp = -fp[:, None] * dc1x + dc1y
-            kg = (cy2 * cx1 - cy1 * cx2) / cx1
             ZZ = Z[:, :, None] * Z[:, None, :]
-            H_g = -kg[:, None, None] * ZZ - Z[:, :, None] * Cp[:, None, :] - Cp[:, :, None] * Z[:, None, :]
+            if normal:  # theory eq. 5.9c
+                e = nx[:, None] * dc1x + ny[:, None] * dc1y
+                il2 = (1.0 / l2)[:, None, None]
+                H_g = il2 * (-(D * kc)[:, None, None] * ZZ - D[:, None, None] * (Z[:, :, None] * e[:, None, :]
+                             + e[:, :, None] * Z[:, None, :]) + gq[:, None, None] * e[:, :, None] * e[:, None, :])
+            else:
+                Cp = -fp[:, None] * dc1x + dc1y
+                kg = (cy2 * cx1 - cy1 * cx2) / cx1
+                H_g = -kg[:, None, None] * ZZ - Z[:, :, None] * Cp[:, None, :] - Cp[:, :, None] * Z[:, None, :]
             # ∇Y (eq. 5.7b)
             il2 = 1.0 / l2[:, None, None]
             cDc = cx1[:, None] * Dcx1 + cy1[:, None] * Dcy1
@@ -418,5 +486,6 @@ class Contact:
             hidx = (ldof[:, :, None] * n_c + ldof[:, None, :]).ravel()
             K += np.bincount(hidx, weights=Hq.ravel(), minlength=n_c * n_c).reshape(n_c, n_c)
             grads = {"g": Gg, "s": Gs, "k": Gk, "Y": GY, "t": Gt, "dt_dtr": d_tr, "dt_dlim": d_lim}
+        cos2 = np.ones(nA) if normal else nodal(cx1**2 / l2)
         return ContactEval(f, K, lam, t, g_A, s_A, k_A, active, stick, self.m, grads, gq, a[:, 0],
-                           eps_A, nodal(cx1**2 / l2))
+                           eps_A, cos2)

@@ -113,7 +113,7 @@ class Model:
         self.eps_t = cfg.solver.penalty_tangent * G_m / h_m * self.W**2
         self.contact = Contact(master_mesh, slave_mesh, self.master.dof0, self.slave.dof0,
                                cfg.solver.contact_points, cfg.interface.mu, self.eps_n, self.eps_t,
-                               cfg.solver.slip_smoothing, cfg.solver.penalty_gap)
+                               cfg.solver.slip_smoothing, cfg.solver.penalty_gap, cfg.solver.projection)
         self._number_dofs()
         self._build_pattern()
         self.timings = {"bulk": 0.0, "contact": 0.0, "n_evaluations": 0, "n_bulk_reused": 0}
