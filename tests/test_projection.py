@@ -175,6 +175,8 @@ def test_a_failure_names_an_overhang_under_active_contact_nodes():
     why = clause(ct, u)
     assert "overhangs" in why and f"x = {lo:.4g}–{hi:.4g} µm" in why and "active contact node" in why
     assert clause(*_state(0.2)) == ""
+    ct.projection = "normal"  # the closest-point projection follows the overhang: no clause
+    assert clause(ct, u) == ""
 
 
 def test_projection_over_a_leaned_flank_takes_the_topmost_root():

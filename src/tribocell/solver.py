@@ -1119,9 +1119,11 @@ class Stepper:
     def _overhang_clause(self) -> str:
         """'; <the slave overhangs under the contact>' where, in the last converged state,
         active contact nodes have points over an overhang of the slave surface (theory
-        §5.1), or ''."""
+        §5.1) and the projection is vertical, or ''."""
         m = self.model
         ct = m.contact
+        if ct.projection != "vertical":  # the closest-point projection follows an overhang
+            return ""
         try:
             ranges = ct.overhangs(m.expand(self.q, self.U))
             if not ranges:
@@ -1140,7 +1142,8 @@ class Stepper:
         where = ", ".join(f"x = {lo:.4g}–{hi:.4g} µm" for lo, hi in ranges)
         return (f"; the slave surface overhangs ({where}: a slave flank leaned over) under "
                 f"{nodes.size} active contact node(s): the vertical gap jumps at the overhang's edge, "
-                "which the vertical projection onto the slave cannot resolve (theory §5.1)")
+                "which the vertical projection onto the slave cannot resolve (theory §5.1; "
+                "`solver.projection = \"normal\"` follows it, §5.9)")
 
     def _stability_clause(self, min_step: float) -> str:
         """'; <snap or numerical failure>' for a sliding failure (theory §7.10), or ''.
