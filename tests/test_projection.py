@@ -188,3 +188,18 @@ def test_projection_over_a_leaned_flank_takes_the_topmost_root():
     over = ((a[:, 0] % W) > lo) & ((a[:, 0] % W) < hi)
     assert over.sum() >= 3 and np.all(c1[over, 0] > 0)
     np.testing.assert_allclose((a[:, 1] - c[:, 1])[over], _brute_topmost_gap(ct, u, a[over]), atol=1e-7)
+
+
+def test_the_no_fold_bound_holds_below_the_sampled_slope():
+    """The sampling-free test of Contact._sampled_curve: W + n·min(Δu_x) ≤ min c'_x."""
+    for amplitude in (0.0, 0.03, 0.1, 0.2):
+        ct, u = _state(amplitude)
+        _, us = ct._surface_dofs(u)
+        ux = us[:, 0]
+        bound = ct.W + ct.slave.bx.n_elements * np.min(ux - np.roll(ux, 1))
+        slope = _slave_min_slope(ct, u)
+        assert bound <= slope + 1e-12  # a lower bound of c'_x
+        if bound > 0:
+            assert ct._sampled_curve(us) is None
+        if slope < 0:  # a fold: the bound cannot rule it out, the samples find it
+            assert bound < 0 and ct._sampled_curve(us) is not None

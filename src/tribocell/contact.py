@@ -302,7 +302,17 @@ class Contact:
 
     def _sampled_curve(self, us, force=False):
         """(ζ, c_x, c_y) of the deformed slave sampled over [−1, 2), or None when
-        c'_x > 0 at every sample (no fold found) and not ``force``."""
+        c'_x > 0 at every sample (no fold found) and not ``force``.
+
+        First a bound that needs no sampling: on the uniform periodic basis
+        c'_x = W + Σ_b n (u_b − u_{b−1}) B_{b,p−1}(ζ) ≥ W + n min_b (u_b − u_{b−1})
+        (the derivative's control values; convex hull), so where that is positive
+        there is no fold.
+        """
+        if not force:
+            ux = us[:, 0]
+            if self.W + self.slave.bx.n_elements * np.min(ux - np.roll(ux, 1)) > 0:
+                return None
         s, c, c1 = self._samples(us)
         if not force and np.all(c1[:, 0] > 0):
             return None
