@@ -203,3 +203,25 @@ def test_the_no_fold_bound_holds_below_the_sampled_slope():
             assert ct._sampled_curve(us) is None
         if slope < 0:  # a fold: the bound cannot rule it out, the samples find it
             assert bound < 0 and ct._sampled_curve(us) is not None
+
+
+def test_closest_points_stay_the_nearest_as_the_master_slides_over_the_valleys():
+    """Theory §5.9: a point over a valley tracks one flank from its warm start while the
+    other comes nearer; the projection must switch to the nearer one (the default cell's
+    master seam, tracked on the far flank, went one element into the slave before)."""
+    ct, n_s, n = _pair()
+    ct.projection = "normal"
+    st = ct.initial_state()
+    u = np.zeros(n)
+    _, us = ct._surface_dofs(u)
+    z = np.linspace(-1.0, 2.0, 300001)
+    (c,), _, _ = ct._slave_curve(z, us, upto=0)
+    for step in range(1, 21):  # slide the master rigidly by 0.6 W, warm-starting each time
+        u[n_s::2] = 0.03 * step
+        a, _, us = ct.project(u, st)
+    xr = a[:, 0] - np.floor(a[:, 0] / W) * W
+    nearest = np.sqrt(np.min((c[None, :, 0] - xr[:, None]) ** 2 + (c[None, :, 1] - a[:, 1][:, None]) ** 2, axis=1))
+    (cq,), _, _ = ct._slave_curve(st.zeta, us, upto=0)
+    dist = np.hypot(*(a - cq).T)
+    np.testing.assert_allclose(dist, nearest, atol=1e-4)
+    assert nearest.max() > 0.3  # some points are far above a valley

@@ -260,20 +260,28 @@ class Contact:
         """Closest points (theory §5.9), in place: ζ with F = (a − c(ζ))·c'(ζ) = 0.
 
         Newton, ζ ← ζ + F/D with D = |c'|² − (a − c)·c'' (> 0 at a minimum of the
-        distance), warm-started from ``zeta``; a point where Newton meets D ≤ 0 (beyond a
-        centre of curvature: over a valley, far up) or does not converge restarts from the
-        nearest of the sampled slave points (16 per element).
+        distance), warm-started from ``zeta``. Far from the slave the closest point is a
+        local one that the warm start may keep after another part of the slave has come
+        nearer (a point over a valley tracks one flank while it nears the other): a point
+        farther from its closest point than from the nearest sampled slave point (16 per
+        element) has not found the nearest part of the slave, and restarts from that
+        sample, as does a point where Newton meets D ≤ 0 (beyond a centre of curvature)
+        or does not converge.
         """
         bad = self._newton_normal(a, us, zeta, tol, maxit)
+        s, c, _ = self._samples(us)
+        k = np.floor(a[:, 0] / self.W)
+        xr = a[:, 0] - k * self.W
+        z = np.concatenate([s - 1.0, s, s + 1.0])
+        cx = np.concatenate([c[:, 0] - self.W, c[:, 0], c[:, 0] + self.W])
+        cy = np.tile(c[:, 1], 3)
+        d2 = (cx[None, :] - xr[:, None]) ** 2 + (cy[None, :] - a[:, 1][:, None]) ** 2
+        j = np.argmin(d2, axis=1)
+        (ct,), _, _ = self._slave_curve(zeta, us, upto=0)
+        dist = np.hypot(*(a - ct).T)
+        bad |= dist > np.sqrt(d2[np.arange(len(j)), j]) + 1e-12
         if bad.any():
-            s, c, _ = self._samples(us)
-            k = np.floor(a[bad, 0] / self.W)
-            xr = a[bad, 0] - k * self.W
-            z = np.concatenate([s - 1.0, s, s + 1.0])
-            cx = np.concatenate([c[:, 0] - self.W, c[:, 0], c[:, 0] + self.W])
-            cy = np.tile(c[:, 1], 3)
-            d2 = (cx[None, :] - xr[:, None]) ** 2 + (cy[None, :] - a[bad, 1][:, None]) ** 2
-            zb = k + z[np.argmin(d2, axis=1)]
+            zb = k[bad] + z[j[bad]]
             if self._newton_normal(a[bad], us, zb, tol, maxit).any():
                 raise FloatingPointError("closest-point projection onto the slave did not converge")
             zeta[bad] = zb
