@@ -43,6 +43,19 @@ def cell(base: dict, **over) -> Config:
     return Config().with_overrides(d)
 
 
+def contact_fd_tangent(ct, u, st, h=1e-7):
+    """Central finite differences of ``ct.evaluate(u, st).f`` over the contact dofs."""
+    import numpy as np
+
+    J = np.zeros((ct.n_c, ct.n_c))
+    for j, d in enumerate(ct.cdofs):
+        up, um = u.copy(), u.copy()
+        up[d] += h
+        um[d] -= h
+        J[:, j] = (ct.evaluate(up, st.copy(), False).f - ct.evaluate(um, st.copy(), False).f) / (2 * h)
+    return J
+
+
 @pytest.fixture
 def make_cell():
     return cell

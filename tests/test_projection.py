@@ -10,6 +10,7 @@ from types import SimpleNamespace
 
 import numpy as np
 
+from conftest import contact_fd_tangent
 from tribocell.contact import Contact
 from tribocell.geometry import BodyMap, build_mesh
 from tribocell.texture import FourierProfile
@@ -116,13 +117,7 @@ def test_contact_tangent_with_a_folded_slave_matches_finite_differences():
     st.zeta_n[:] = st.zeta - 0.01
     ev = ct.evaluate(u, st.copy())
     assert ev.active.any()
-    h = 1e-7
-    J = np.zeros_like(ev.K)
-    for j, d in enumerate(ct.cdofs):
-        up, um = u.copy(), u.copy()
-        up[d] += h
-        um[d] -= h
-        J[:, j] = (ct.evaluate(up, st.copy(), False).f - ct.evaluate(um, st.copy(), False).f) / (2 * h)
+    J = contact_fd_tangent(ct, u, st)
     assert np.isfinite(ev.K).all()
     assert np.max(np.abs(J - ev.K)) <= 1e-6 * np.max(np.abs(ev.K))
 

@@ -4,7 +4,7 @@ finite differences of the residual (docs/theory.md §5.6–5.7, §4)."""
 import numpy as np
 import pytest
 
-from conftest import GENTLE, cell
+from conftest import GENTLE, cell, contact_fd_tangent
 from tribocell.contact import Contact
 from tribocell.geometry import BodyMap, build_mesh
 from tribocell.model import Model
@@ -60,13 +60,7 @@ def test_contact_tangent_matches_finite_differences(case):
         assert ev.stick.any()
     else:
         assert np.sum((d > 0.05) & (d < 0.95)) >= 2, d
-    h = 1e-7
-    J = np.zeros_like(ev.K)
-    for j, d in enumerate(ct.cdofs):
-        up, um = u.copy(), u.copy()
-        up[d] += h
-        um[d] -= h
-        J[:, j] = (ct.evaluate(up, st.copy(), False).f - ct.evaluate(um, st.copy(), False).f) / (2 * h)
+    J = contact_fd_tangent(ct, u, st)
     assert np.max(np.abs(J - ev.K)) <= 1e-6 * np.max(np.abs(ev.K))
 
 
