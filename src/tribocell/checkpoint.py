@@ -151,12 +151,12 @@ class Checkpoint:
             # find the slave the new way, and the next step's slip starts there
             ct.project(st.model.expand(st.q, st.U), st.cs)
             st.cs.zeta_n[:] = st.cs.zeta
-        if ct.penalty_gap == "normal" and ct.projection == "vertical":  # ε_N's factors (theory eq. 5.4b)
+        if ct.scales_penalty:  # ε_N's factors (theory eq. 5.4b)
             if "eps_scale" in a:
                 st.cs.eps_scale = a["eps_scale"].copy()
             else:  # saved on the vertical gap, with the other projection, or before the factors were kept
                 ev = st.model.evaluate(st.q, st.U, st.p, st.cs.copy(), False)
-                st.cs.eps_scale = np.maximum(ev.contact.cos2, ct.min_eps_scale)
+                st.cs.eps_scale = ct.penalty_scale(ev.contact.cos2)
         missing = [k for k in st.history if f"h_{k}" not in a]
         if missing:
             raise ConfigError(f"cannot resume from {str(self.path)!r}: it has no history of {', '.join(missing)} "

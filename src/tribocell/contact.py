@@ -179,21 +179,31 @@ class Contact:
         if self.projection == "normal":  # the closest points of the undeformed surfaces
             self._project_normal(self.A0, np.zeros((self.slave.bx.n_functions, 2)), st.zeta)
             st.zeta_n[:] = st.zeta
-        c1 = self.slave.map.surface(z, 1)  # the undeformed slave under each point
-        self.commit(st, self._nodal(c1[:, 0] ** 2 / (c1[:, 0] ** 2 + c1[:, 1] ** 2)))
+        if self.scales_penalty:
+            c1 = self.slave.map.surface(z, 1)  # the undeformed slave under each point
+            st.eps_scale = self.penalty_scale(self._nodal(c1[:, 0] ** 2 / (c1[:, 0] ** 2 + c1[:, 1] ** 2)))
         return st
 
     def _nodal(self, v):
         """Σ_q W_qA v_q per node A (np.bincount: much faster than np.add.at)."""
         return np.bincount(self.im.ravel(), weights=(self.Wq * v[:, None]).ravel(), minlength=self.n_A)
 
+    @property
+    def scales_penalty(self) -> bool:
+        """ε_N is scaled per node (theory eq. 5.4b): the penalty on the normal gap while
+        the gap itself is vertical."""
+        return self.penalty_gap == "normal" and self.projection == "vertical"
+
+    def penalty_scale(self, cos2) -> np.ndarray:
+        """ε_N's per-node factors from the nodal cos²θ (ContactEval.cos2), eq. 5.4b."""
+        return np.maximum(cos2, self.min_eps_scale)
+
     def commit(self, state: ContactState, cos2):
         """A converged step: its slave coordinates become the last step's, and ε_N's
-        per-node factor is set from ``cos2`` (ContactEval.cos2) where the penalty acts on
-        the normal gap (theory eq. 5.4b)."""
+        per-node factor is set from ``cos2`` (ContactEval.cos2) where it is scaled."""
         state.zeta_n[:] = state.zeta
-        if self.penalty_gap == "normal" and self.projection == "vertical":
-            state.eps_scale = np.maximum(cos2, self.min_eps_scale)
+        if self.scales_penalty:
+            state.eps_scale = self.penalty_scale(cos2)
 
     # ------------------------------------------------------------ kinematics
     def _surface_dofs(self, u):
@@ -269,12 +279,9 @@ class Contact:
         or does not converge.
         """
         bad = self._newton_normal(a, us, zeta, tol, maxit)
-        s, c, _ = self._samples(us)
+        z, cx, cy = self._sampled_curve(us, force=True)
         k = np.floor(a[:, 0] / self.W)
         xr = a[:, 0] - k * self.W
-        z = np.concatenate([s - 1.0, s, s + 1.0])
-        cx = np.concatenate([c[:, 0] - self.W, c[:, 0], c[:, 0] + self.W])
-        cy = np.tile(c[:, 1], 3)
         d2 = (cx[None, :] - xr[:, None]) ** 2 + (cy[None, :] - a[:, 1][:, None]) ** 2
         j = np.argmin(d2, axis=1)
         (ct,), _, _ = self._slave_curve(zeta, us, upto=0)
