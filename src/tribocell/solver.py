@@ -548,6 +548,10 @@ class SemiSmooth:
                            f"(scaled residual {r:.2e} > 1)", [res])
 
 
+#: the most converged steps the slide's step control waits before it doubles the step
+MAX_PATIENCE = 16
+
+
 @dataclass
 class SlideLoop:
     """The step control of :meth:`Stepper.slide`, kept between steps (and in a checkpoint)."""
@@ -555,6 +559,10 @@ class SlideLoop:
     base: float  # µm, the base step (theory eq. 7.2b)
     dU: float  # µm, the next step
     streak: int = 0  # converged steps since the last growth of dU
+    #: converged steps needed before dU doubles: 2, doubled (up to MAX_PATIENCE) each time
+    #: a doubled step fails, halved when one passes (theory §7.4)
+    patience: int = 2
+    grown: bool = False  # dU was doubled and has not been tried unclipped since
     release_at: float | None = None  # U beyond which a fallback returns to quasi-static
     recent: list = field(default_factory=list)  # U of the last converged steps, to detect a crawl
 
@@ -1036,18 +1044,23 @@ class Stepper:
             if out.converged:
                 if progress is not None:
                     progress(abs(self.U - U_prev) / self.W)
+                if L.grown and step >= L.dU * (1 - 1e-9):  # the doubled step passed: grow sooner
+                    L.patience, L.grown = max(2, L.patience // 2), False
+                    if L.dU >= base:  # back at the base step: the hard stretch is over
+                        L.patience = 2
                 L.streak += 1
-                if L.streak >= 2 and L.dU < base:
+                if L.streak >= L.patience and L.dU < base:
                     L.dU = min(2 * L.dU, base)
-                    L.streak = 0
+                    L.streak, L.grown = 0, True
                 if not self.dynamic and L.dU < base and to_grid - step < 1e-9 * base:
                     # on the grid the transported predictor is exact in steady sliding:
                     # try the whole base step again (theory §7.4)
-                    L.dU, L.streak = base, 0
+                    L.dU, L.streak, L.grown = base, 0, False
                 if L.release_at is not None and sgn * (self.U - L.release_at) >= 0:
                     self.set_dynamic(None)
                     L.release_at = None
                     L.recent.clear()
+                    L.patience, L.grown = 2, False
                 L.recent.append(self.U)
                 if len(L.recent) > self._crawl_window:
                     L.recent.pop(0)
@@ -1058,7 +1071,9 @@ class Stepper:
                     continue
                 L.dU = 0.0
             else:
-                L.streak = 0
+                if L.grown:  # the doubled step failed: wait longer before the next doubling
+                    L.patience = min(2 * L.patience, MAX_PATIENCE)
+                L.streak, L.grown = 0, False
                 L.dU = 0.5 * step
                 if progress is not None:  # nothing slid, but the step control changed
                     progress(0.0)
@@ -1082,6 +1097,7 @@ class Stepper:
                 self.fallbacks += 1
                 L.release_at = self.U + sgn * dyn.fallback_hold * self.W
                 L.dU = 16 * min_qs
+                L.patience, L.grown = 2, False
                 if progress is not None:
                     progress(0.0)
                 continue
