@@ -17,7 +17,7 @@ import argparse
 import sys
 import time
 
-from tribocell.config import Config
+from tribocell.config import Config, parse_value
 from tribocell.signal import summarize
 from tribocell.simulate import simulate
 
@@ -34,8 +34,12 @@ BASE = {
 MESHES = ([8, 16], [12, 24], [18, 36], [27, 54])
 
 
+#: ``--set`` overrides applied on top of every case (e.g. solver.projection=vertical)
+EXTRA: dict = {}
+
+
 def run(over: dict) -> tuple[dict, float, object]:
-    cfg = Config().with_overrides({**BASE, **over})
+    cfg = Config().with_overrides({**BASE, **over, **EXTRA})
     t0 = time.perf_counter()
     r = simulate(cfg)
     return summarize(r), time.perf_counter() - t0, r
@@ -89,7 +93,14 @@ def main(argv=None) -> int:
     ap.add_argument("--timing-only", action="store_true")
     ap.add_argument("--alpha-scan", action="store_true", help="only the scan of α = k/36, k = 0..N-1")
     ap.add_argument("--n-alpha", type=int, default=7, metavar="N")
+    ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                    help="a config override applied to every case (repeatable)")
     args = ap.parse_args(argv)
+    for item in args.set:
+        key, sep, value = item.partition("=")
+        if not sep:
+            ap.error(f"--set {item!r}: expected KEY=VALUE")
+        EXTRA[key.strip()] = parse_value(value.strip())
     if args.alpha_scan:
         alpha_scan(args.steps_per_pass, args.n_alpha)
         return 0

@@ -183,7 +183,8 @@ def test_a_run_resumed_with_the_closest_point_projection_goes_on_from_its_state(
     from test_physics import REL_PROJECTION
 
     path = tmp_path / CHECKPOINT_FILE
-    first = simulate(cell(GENTLE, **{"loading.passes": 0.5}), checkpoint=path)
+    vertical = {"solver.projection": "vertical"}
+    first = simulate(cell(GENTLE, **{"loading.passes": 0.5}, **vertical), checkpoint=path)
     assert first.converged, first.status
     ck = load_checkpoint(path)
     cfg = ck.config.with_overrides({"solver.projection": "normal", "loading.passes": 1.25})
@@ -203,7 +204,7 @@ def test_a_run_resumed_with_the_closest_point_projection_goes_on_from_its_state(
     resumed = simulate(cfg, resume=ck)
     assert resumed.converged, resumed.status
     assert resumed.n_steps > first.n_steps
-    whole = simulate(cell(GENTLE))
+    whole = simulate(cell(GENTLE, **vertical))
     assert summarize(resumed)["afc"] == pytest.approx(summarize(whole)["afc"], rel=REL_PROJECTION)
     # the first resumed step starts from the saved state: no jump in the signal
     k = first.n_steps

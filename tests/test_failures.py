@@ -8,7 +8,7 @@ from conftest import FLAT, GENTLE, cell
 
 from tribocell import solver as solver_mod
 from tribocell.model import Model
-from tribocell.signal import summarize
+from tribocell.signal import afc, p2p, steady_mask, summarize
 from tribocell.simulate import simulate
 from tribocell.store import read_result, summary_dict, write_result
 
@@ -200,9 +200,20 @@ def test_tiny_density_reproduces_the_quasi_static_signal():
     dyn = simulate(base.with_overrides({"dynamics.density": 1e-7}))
     assert qs.converged and dyn.converged
     assert dyn["regularized"][dyn.sliding].all() and not qs["regularized"].any()
-    a, b = summarize(qs), summarize(dyn)
-    assert abs(a["afc"] - b["afc"]) < 1e-6
-    assert abs(a["p2p"] - b["p2p"]) < 1e-5 * max(a["p2p"], 1e-3)
+    # the step control may cut a step back in one run and not the other (measured: the
+    # dynamic run took 2 more steps, which alone move the trapezoidal AFC by 3e-5), so
+    # the two signals are compared at the slides both runs stopped at: pointwise, and
+    # by the AFC and P2P of those common samples
+    mask_q, mask_d = (steady_mask(r.steps["t_over_T"], r.sliding, base.loading.passes) for r in (qs, dyn))
+    U_q, U_d = (np.round(r.steps["slide"], 10) for r in (qs, dyn))
+    common = np.intersect1d(U_q[mask_q], U_d[mask_d])
+    assert len(common) >= 0.9 * mask_q.sum()
+    i_q, i_d = np.searchsorted(U_q, common), np.searchsorted(U_d, common)
+    f_q, f_d = qs.steps["mfc"][i_q], dyn.steps["mfc"][i_d]
+    np.testing.assert_allclose(f_d, f_q, atol=1e-8)
+    t, every = qs.steps["t_over_T"][i_q], np.ones(len(common), bool)
+    assert abs(afc(t, f_q, every) - afc(t, f_d, every)) < 1e-8
+    assert abs(p2p(f_q, every, t) - p2p(f_d, every, t)) < 1e-5 * max(p2p(f_q, every, t), 1e-3)
 
 
 def test_a_crawling_slide_falls_back_then_stops_with_its_reason(monkeypatch):

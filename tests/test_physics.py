@@ -93,25 +93,26 @@ def test_penalty_change_leaves_afc_unchanged(gentle):
     assert summarize(other)["afc"] == pytest.approx(summarize(gentle)["afc"], rel=1e-5)
 
 
-def test_the_penalty_on_the_vertical_gap_gives_the_same_afc(gentle):
-    """Theory eq. 5.4b: ε_N scaled per node by cos²θ (the default) or not changes the
-    penalty, not the augmented Lagrangian's solution."""
-    vertical = simulate(cell(GENTLE, **{"solver.penalty_gap": "vertical"}))
-    assert vertical.converged, vertical.status
-    assert summarize(vertical)["afc"] == pytest.approx(summarize(gentle)["afc"], rel=1e-5)
+def test_the_penalty_on_the_vertical_gap_gives_the_same_afc():
+    """Theory eq. 5.4b: with the vertical projection, ε_N scaled per node by cos²θ (the
+    default) or not changes the penalty, not the augmented Lagrangian's solution."""
+    scaled = simulate(cell(GENTLE, **{"solver.projection": "vertical"}))
+    plain = simulate(cell(GENTLE, **{"solver.projection": "vertical", "solver.penalty_gap": "vertical"}))
+    assert scaled.converged and plain.converged, (scaled.status, plain.status)
+    assert summarize(plain)["afc"] == pytest.approx(summarize(scaled)["afc"], rel=1e-5)
 
 
 #: the two projections' AFC on the gentle cell: measured 1.7e-5 apart (session 17)
 REL_PROJECTION = 1e-4
 
 
-def test_the_closest_point_projection_gives_the_same_afc(gentle):
+def test_the_vertical_projection_gives_the_same_afc(gentle):
     """Theory §5.9: the normal gap and the vertical one vanish together, so the two
-    projections differ only in how the mortar constraints weigh the gap between the
-    contact points."""
-    normal = simulate(cell(GENTLE, **{"solver.projection": "normal"}))
-    assert normal.converged, normal.status
-    assert summarize(normal)["afc"] == pytest.approx(summarize(gentle)["afc"], rel=REL_PROJECTION)
+    projections (the closest point, the default, and straight down) differ only in how
+    the mortar constraints weigh the gap between the contact points."""
+    vertical = simulate(cell(GENTLE, **{"solver.projection": "vertical"}))
+    assert vertical.converged, vertical.status
+    assert summarize(vertical)["afc"] == pytest.approx(summarize(gentle)["afc"], rel=REL_PROJECTION)
 
 
 def test_rounding_the_stick_slip_corner_leaves_afc_unchanged(gentle):

@@ -222,15 +222,15 @@ class Solver(_Model):
     #: limit μλκ (theory eq. 5.5b), so that Newton does not cycle between a node's stick
     #: and slip states; 0: the exact law, with states held where Newton cycles (§7.2)
     slip_smoothing: Annotated[float, Field(ge=0, le=0.1)] = 1e-3
-    #: the gap ε_N acts on (theory eq. 5.4b): "normal", ε_N scaled per node by cos²θ of
-    #: the last step, the same stiffness on every flank; "vertical", ε_N on the vertical
-    #: gap, so ε_N/cos²θ on the normal one
+    #: with projection "vertical" only, the gap ε_N acts on (theory eq. 5.4b): "normal",
+    #: ε_N scaled per node by cos²θ of the last step, the same stiffness on every flank;
+    #: "vertical", ε_N on the vertical gap, so ε_N/cos²θ on the normal one
     penalty_gap: Literal["normal", "vertical"] = "normal"
-    #: how master points find the slave (theory §5.1, §5.9): "vertical", straight down,
+    #: how master points find the slave (theory §5.1, §5.9): "normal", the closest point,
+    #: the gap normal (follows a slave flank that leans over); "vertical", straight down,
     #: the gap vertical (needs the deformed slave surface to be a graph where the master
-    #: touches it); "normal", the closest point, the gap normal (follows a slave flank
-    #: that leans over); an option, verified by tests, not yet by the studies
-    projection: Literal["vertical", "normal"] = "vertical"
+    #: touches it)
+    projection: Literal["vertical", "normal"] = "normal"
     store_fields: bool = False  # keep the displacement field of the steps (snapshots, VTK)
     snapshot_every: Count = 1  # with store_fields: every k-th step goes to result.nc (and the last)
     #: "uzawa": Newton with fixed multipliers, then update them; "semismooth": one Newton
