@@ -1046,8 +1046,8 @@ class Stepper:
                     progress(abs(self.U - U_prev) / self.W)
                 if L.grown and step >= L.dU * (1 - 1e-9):  # the doubled step passed: grow sooner
                     L.patience, L.grown = max(2, L.patience // 2), False
-                    if L.dU >= base:  # back at the base step: the hard stretch is over
-                        L.patience = 2
+                if step >= base * (1 - 1e-9):  # back at the base step: the hard stretch is over
+                    L.patience = 2
                 L.streak += 1
                 if L.streak >= L.patience and L.dU < base:
                     L.dU = min(2 * L.dU, base)
