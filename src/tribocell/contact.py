@@ -430,9 +430,6 @@ class Contact:
                  + rx[:, None] * dc1x + ry[:, None] * dc1y) / D[:, None]
             dg = nx[:, None] * dax_m_dcx + ny[:, None] * day_m_dcy
             kq = l
-            Dcx1 = cx2[:, None] * Z + dc1x
-            Dcy1 = cy2[:, None] * Z + dc1y
-            dk = (cx1[:, None] * Dcx1 + cy1[:, None] * Dcy1) / l[:, None]
         else:
             fp = cy1 / cx1  # slope of the deformed slave surface
             # eq. 5.6: ζ, g and their first and second derivatives per point
@@ -440,9 +437,14 @@ class Contact:
             gq = a[:, 1] - c[:, 1]
             dg = day_m_dcy - fp[:, None] * dax_m_dcx
             kq = l2 / cx1
-            Dcx1 = cx2[:, None] * Z + dc1x
-            Dcy1 = cy2[:, None] * Z + dc1y
-            dk = 2.0 * (cx1[:, None] * Dcx1 + cy1[:, None] * Dcy1) / cx1[:, None] - (l2 / cx1**2)[:, None] * Dcx1
+        # ∇c' along the point's motion on the slave, and c'·∇c' (= ½ ∇|c'|²)
+        Dcx1 = cx2[:, None] * Z + dc1x
+        Dcy1 = cy2[:, None] * Z + dc1y
+        cDc = cx1[:, None] * Dcx1 + cy1[:, None] * Dcy1
+        if normal:  # κ = |c'|
+            dk = cDc / l[:, None]
+        else:  # κ = |c'|²/c'_x
+            dk = 2.0 * cDc / cx1[:, None] - (l2 / cx1**2)[:, None] * Dcx1
         # friction acts along the slave tangent τ = c'/|c'|: its virtual slip (in ζ
         # units) is Y·δu = c'·(δa − δc)/|c'|², equal to δζ on the contact manifold
         # but without a normal component off it (eq. 5.6b)
@@ -492,9 +494,9 @@ class Contact:
             K = -(Gg * mcol).T @ Glam + (GY * mcol).T @ Gt
             # curvature terms Σ_q w_q (−λ(q) ∇²g_q + t(q) ∇²ζ_q), eq. 5.7
             ZZ = Z[:, :, None] * Z[:, None, :]
+            il2 = 1.0 / l2[:, None, None]
             if normal:  # theory eq. 5.9c
                 e = nx[:, None] * dc1x + ny[:, None] * dc1y
-                il2 = (1.0 / l2)[:, None, None]
                 H_g = il2 * (-(D * kc)[:, None, None] * ZZ - D[:, None, None] * (Z[:, :, None] * e[:, None, :]
                              + e[:, :, None] * Z[:, None, :]) + gq[:, None, None] * e[:, :, None] * e[:, None, :])
             else:
@@ -502,8 +504,6 @@ class Contact:
                 kg = (cy2 * cx1 - cy1 * cx2) / cx1
                 H_g = -kg[:, None, None] * ZZ - Z[:, :, None] * Cp[:, None, :] - Cp[:, :, None] * Z[:, None, :]
             # ∇Y (eq. 5.7b)
-            il2 = 1.0 / l2[:, None, None]
-            cDc = cx1[:, None] * Dcx1 + cy1[:, None] * Dcy1
             cdc = cx1[:, None] * dc1x + cy1[:, None] * dc1y
             H_y = il2 * (dax_m_dcx[:, :, None] * Dcx1[:, None, :] + day_m_dcy[:, :, None] * Dcy1[:, None, :]
                          - cdc[:, :, None] * Z[:, None, :] - 2.0 * Y[:, :, None] * cDc[:, None, :])
