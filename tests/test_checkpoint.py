@@ -54,12 +54,13 @@ def regrowing(stepper):
 
 
 def assert_same_run(steps, ref):
-    # the same steps and Newton iterations; the signal to round-off (the resumed run's
-    # linear solver starts afresh)
+    # the same steps and Newton iterations, and the signal bit for bit: every step
+    # attempt analyses its own first matrix (theory §7.7), so no round-off of the steps
+    # before the checkpoint reaches the resumed run's linear solves
     np.testing.assert_array_equal(steps["slide"], ref.steps["slide"])
     np.testing.assert_array_equal(steps["newton_iterations"], ref.steps["newton_iterations"])
     for k in ("mfc", "fx", "fy", "normal_disp", "dissipation"):
-        np.testing.assert_allclose(steps[k], ref.steps[k], rtol=1e-11, atol=1e-13, err_msg=k)
+        np.testing.assert_array_equal(steps[k], ref.steps[k], err_msg=k)
 
 
 def test_an_interrupted_run_resumed_from_its_checkpoint_repeats_the_uninterrupted_run(

@@ -6,6 +6,7 @@ from conftest import GENTLE, cell
 
 from tribocell.model import Model
 from tribocell.simulate import simulate
+import tribocell.solver as solver_module
 from tribocell.solver import SemiSmooth, Stepper
 
 
@@ -93,12 +94,19 @@ def test_semismooth_and_uzawa_reach_the_same_signal():
 def test_auto_solves_with_the_semismooth_newton_where_uzawa_fails(monkeypatch):
     """``contact_solver = "auto"`` (theory §7.9): a sliding step whose Uzawa attempts all
     fail is solved by the semi-smooth Newton instead of being cut back, and the signal is
-    that of plain Uzawa. Uzawa is crippled to two augmentations so that it fails often.
-    A semi-smooth attempt after Uzawa's stops within ``solver.alternate_iterations``;
-    the first one starts where Uzawa's augmentations stalled."""
+    that of plain Uzawa. Uzawa is crippled to one augmentation while it slides (the ramp
+    needs more), so that its augmentations stall. A semi-smooth attempt after Uzawa's
+    stops within ``solver.alternate_iterations``; the first one starts where Uzawa's
+    augmentations stalled."""
     base = cell(GENTLE, loading__passes=0.5)
     plain = simulate(base.with_overrides({"solver.contact_solver": "uzawa"}))
     solve, attempts = SemiSmooth.solve, []
+    uzawa = solver_module.solve_step
+
+    def crippled(newton, q0, U, p, cs, aug_tol, max_aug, *a, **k):
+        return uzawa(newton, q0, U, p, cs, aug_tol, 1 if U != 0 else max_aug, *a, **k)
+
+    monkeypatch.setattr(solver_module, "solve_step", crippled)
 
     def spy(self, *a, max_iter=None, **k):
         out = solve(self, *a, max_iter=max_iter, **k)
@@ -114,8 +122,7 @@ def test_auto_solves_with_the_semismooth_newton_where_uzawa_fails(monkeypatch):
         return out, cs
 
     monkeypatch.setattr(Stepper, "_attempt", logged)
-    auto = simulate(base.with_overrides({"solver.max_augmentations": 2, "solver.contact_solver": "auto",
-                                         "solver.alternate_iterations": 6}))
+    auto = simulate(base.with_overrides({"solver.contact_solver": "auto", "solver.alternate_iterations": 6}))
     assert plain.converged and auto.converged
     # where the augmentations stalled, the semi-smooth Newton starts from that state and
     # those multipliers, and solves the step

@@ -7,8 +7,8 @@ contact state (multipliers and slave coordinates), the per-step history, the ste
 control of the slide (:class:`~tribocell.solver.SlideLoop`), the predictor memory and
 the counters. A resumed run (``simulate(config, resume=path)``, ``tribocell run
 --resume DIR``) goes on from there as the uninterrupted run would have: the same steps
-and Newton iterations, and the signal to round-off (the linear solver starts afresh;
-MFC by 6e-16 measured). A run extended by more ``loading.passes`` repeats the longer
+and Newton iterations, and the same signal bit for bit (every step attempt analyses
+its own first matrix, docs/theory.md §7.7). A run extended by more ``loading.passes`` repeats the longer
 run where the shorter one ended on the step grid (a whole number of base steps);
 otherwise its last step was clipped to the end, and the steps after it differ.
 

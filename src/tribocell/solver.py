@@ -246,9 +246,13 @@ class Newton:
     def linear_solve(self, linear, A, b):
         """A solve of ``linear``, timed and counted in :attr:`timings`."""
         t0 = time.perf_counter()
+        na, nr = linear.n_analyses, linear.n_reanalysed
         x = linear.solve(A, b)
-        self.timings["solve"] += time.perf_counter() - t0
-        self.timings["n_solves"] = self.timings.get("n_solves", 0) + 1
+        t = self.timings
+        t["solve"] += time.perf_counter() - t0
+        t["n_solves"] = t.get("n_solves", 0) + 1
+        t["n_analyses"] = t.get("n_analyses", 0) + linear.n_analyses - na
+        t["n_reanalysed"] = t.get("n_reanalysed", 0) + linear.n_reanalysed - nr
         return x
 
     def _evaluate(self, q, U, p, cs, v_fixed, want_matrix=True):
@@ -700,9 +704,13 @@ class Stepper:
         if multipliers is not None:  # the predictor brings its own multiplier estimates
             cs.lam_bar[:], cs.t_bar[:] = multipliers
         s = self.cfg.solver
+        # each attempt analyses its own first matrix (theory §7.7): the attempt does not
+        # depend on what the run solved before, and a resumed run repeats the original
+        self.newton.linear.reanalyse()
         if (contact_solver or self._contact_solvers(False)[0]) == "semismooth":
             if self._ssn is None or self._ssn.newton is not self.newton:
                 self._ssn = SemiSmooth(self.newton)
+            self._ssn.linear.reanalyse()
             out = self._ssn.solve(q_pred, U, p, cs, s.aug_tol, self.p_bar, v_fixed, max_iter=max_iter)
         else:
             out = solve_step(self.newton, q_pred, U, p, cs, s.aug_tol, s.max_augmentations, self.p_bar, v_fixed)
