@@ -31,6 +31,32 @@ def test_periodic_basis_is_smooth_across_the_seam(nu):
     assert float(v0[0] @ coef[i0[0]]) == pytest.approx(float(v1[0] @ coef[i1[0]]), abs=1e-12)
 
 
+@pytest.mark.parametrize("degree", [1, 2, 3])
+def test_periodic_basis_local_pieces_match_scipy_bsplines(degree):
+    """The periodic basis evaluates its element pieces from fitted local coefficients;
+    they must equal scipy's B-splines on the same knots, every derivative, every element
+    (on its own knots: the closed form of de Boor's recursion)."""
+    from scipy.interpolate import BSpline
+
+    n = 9
+    b = Basis1D(degree, n, True)
+    t = np.arange(-degree, n + degree + 1, dtype=float) / n
+    x = np.r_[np.random.default_rng(1).random(400), np.arange(n + 1) / n]
+    e = b.element_of(x)
+    for nu in range(degree + 1):
+        vals, idx = b.eval(x, nu, e)
+        for q in range(len(x)):
+            for a in range(degree + 1):
+                j = e[q] + a  # the extended basis function, folded onto idx[q, a]
+                ref = BSpline.basis_element(t[j : j + degree + 2], extrapolate=False)
+                # just inside the element: at a knot scipy takes the piece to the right
+                lo, hi = e[q] / n + 1e-13, (e[q] + 1) / n - 1e-13
+                xq = min(max(x[q], lo), hi)
+                want = ref.derivative(nu)(xq) if nu else ref(xq)
+                assert vals[q, a] == pytest.approx(float(np.nan_to_num(want)), abs=1e-11 * n**nu)
+                assert idx[q, a] == j % n
+
+
 def test_sinusoid_rms_and_phase():
     rms, W = 0.3, 1.0
     h = FourierProfile.sinusoid(rms, W, peak_up=True)

@@ -294,19 +294,27 @@ class Contact:
             zeta[bad] = zb
 
     def _newton_normal(self, a, us, zeta, tol, maxit):
-        """Newton of :meth:`_project_normal` on all points (in place); True where it failed."""
+        """Newton of :meth:`_project_normal` on all points (in place); True where it failed.
+
+        Each point leaves the iteration once its update is below ``tol`` (or D ≤ 0): the
+        warm-started points converge in two or three iterations, and only the few that
+        moved far go on (the slave curve is evaluated at those alone)."""
         bad = np.zeros(len(zeta), bool)
+        idx = np.arange(len(zeta))  # the points still iterating
         for _ in range(maxit):
-            (c, c1, c2), _, _ = self._slave_curve(zeta, us, upto=2)
-            r = a - c
+            (c, c1, c2), _, _ = self._slave_curve(zeta[idx], us, upto=2)
+            r = a[idx] - c
             F = np.sum(r * c1, axis=1)
             D = np.sum(c1 * c1, axis=1) - np.sum(r * c2, axis=1)
-            bad |= D <= 0
-            dz = np.where(bad, 0.0, np.clip(F / np.where(bad, 1.0, D), -0.1, 0.1))
-            zeta += dz
-            if np.max(np.abs(dz)) < tol:
+            fail = D <= 0
+            bad[idx[fail]] = True
+            dz = np.where(fail, 0.0, np.clip(F / np.where(fail, 1.0, D), -0.1, 0.1))
+            zeta[idx] += dz
+            idx = idx[~fail & (np.abs(dz) >= tol)]
+            if idx.size == 0:
                 return bad
-        return bad | (np.abs(dz) >= tol)
+        bad[idx] = True
+        return bad
 
     def _samples(self, us):
         """ζ ∈ [0, 1) at :attr:`fold_samples` per slave element, with c and c' there."""

@@ -1,7 +1,11 @@
 """Uniform B-spline bases on [0, 1]: periodic (x direction) and open (y direction).
 
-Bases are evaluated with scipy.interpolate.BSpline; this module only adds the
-periodic folding and the element bookkeeping (docs/theory.md §3).
+Bases are built with scipy.interpolate.BSpline; this module adds the periodic folding
+and the element bookkeeping (docs/theory.md §3). On the uniform periodic basis every
+element carries the same p+1 polynomial pieces, so :meth:`Basis1D.eval` evaluates
+them in the element's local coordinate from coefficients fitted once to scipy's
+values, instead of all n + p functions at every point (the contact's projection
+evaluates the slave's basis some 80 000 times in a 3-pass run).
 """
 
 from __future__ import annotations
@@ -36,6 +40,14 @@ class Basis1D:
         n_ext = n + p
         spl = BSpline(t, np.eye(n_ext), p, extrapolate=False)
         self._splines = [spl] + [spl.derivative(k) for k in range(1, p + 1)]
+        self._local = None
+        if self.periodic:
+            # the pieces on element 0 in its local coordinate s = n x ∈ [0, 1], as
+            # power-series coefficients (p+1 powers × p+1 functions) for each derivative;
+            # p+1 distinct samples fit the degree-p pieces exactly
+            sj = (np.arange(p + 1) + 0.5) / (p + 1)
+            S = sj[:, None] ** np.arange(p + 1)[None, :]
+            self._local = [np.linalg.solve(S, f(sj / n)[:, : p + 1]) for f in self._splines]
 
     @property
     def n_functions(self) -> int:
@@ -60,6 +72,9 @@ class Basis1D:
         p = self.degree
         if nu > p:
             return np.zeros((len(x), p + 1)), self._indices(e)
+        if self._local is not None:
+            s = np.clip(x * self.n_elements - e, 0.0, 1.0)
+            return (s[:, None] ** np.arange(p + 1)[None, :]) @ self._local[nu], self._indices(e)
         full = self._splines[nu](xe)
         full = np.nan_to_num(full)
         cols = e[:, None] + np.arange(p + 1)[None, :]
