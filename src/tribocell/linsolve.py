@@ -35,8 +35,8 @@ except Exception:  # ImportError or a missing MKL runtime
 
 #: PARDISO's options (1-based, as in MKL's documentation); the rest stay 0. MKL's
 #: defaults for real nonsymmetric matrices but for the ordering: minimum degree, not
-#: METIS nested dissection, factorizes these 2D matrices with 8–11 % fewer factor
-#: entries and 15–20 % faster (benchmarks/linear_solver.py)
+#: METIS nested dissection, factorizes these 2D matrices with 5–9 % fewer factor
+#: entries and 12–20 % faster (benchmarks/linear_solver.py, docs/verification.md §5)
 _IPARM = {
     1: 1,  # these values, not MKL's defaults
     2: 0,  # fill-reducing ordering: minimum degree
