@@ -93,7 +93,7 @@ class LinearSolver:
         return self._ps._call_pardiso(A, np.asfortranarray(b.reshape(-1, 1))).ravel()
 
     def _solve_pardiso(self, A, b):
-        fresh = self._stale or self._ps is None or self._pattern != (A.shape, A.nnz)
+        fresh = self._stale or self._pattern != (A.shape, A.nnz)  # None until analysed
         if fresh:
             self._analyse(A)
         x = self._factor_solve(A, b)

@@ -66,15 +66,14 @@ class Basis1D:
         """
         x = np.atleast_1d(np.asarray(x, float))
         e = self.element_of(x) if element is None else np.asarray(element)
-        # keep the point inside its element for the evaluation (extrapolate=False)
-        lo, hi = e / self.n_elements, (e + 1) / self.n_elements
-        xe = np.clip(x, lo, hi)
         p = self.degree
         if nu > p:
             return np.zeros((len(x), p + 1)), self._indices(e)
         if self._local is not None:
             s = np.clip(x * self.n_elements - e, 0.0, 1.0)
             return (s[:, None] ** np.arange(p + 1)[None, :]) @ self._local[nu], self._indices(e)
+        # keep the point inside its element for the evaluation (extrapolate=False)
+        xe = np.clip(x, e / self.n_elements, (e + 1) / self.n_elements)
         full = self._splines[nu](xe)
         full = np.nan_to_num(full)
         cols = e[:, None] + np.arange(p + 1)[None, :]
