@@ -30,7 +30,7 @@ from tribocell.config import load_config
 from tribocell.model import Model
 from tribocell.simulate import simulate
 
-#: the slave mesh refinement (default master [45, 54]), then two finer masters
+#: the session-3 slave mesh refinement (on the then default master [45, 54]), then two finer masters
 CASES = [
     "slave.elements=[4,3]", "slave.elements=[8,6]", "slave.elements=[8,12]",
     "slave.elements=[12,18]", "slave.elements=[16,24]",

@@ -38,7 +38,7 @@ def test_defaults_are_the_spec_table():
     assert c.slave.height == c.master.height == 0.6
     assert c.cell.width == 1.0
     assert math.isclose(c.period, 0.1)
-    assert c.master.elements == (45, 54)  # SPEC [45, 27] "or finer": see DEFAULT_ELEMENTS
+    assert c.master.elements == (45, 81)  # SPEC [45, 27] "or finer": see DEFAULT_ELEMENTS
     assert c.slave.elements == (12, 18)  # SPEC [4, 3] is not converged: see DEFAULT_ELEMENTS
     assert c.slave.material == c.master.material == "ogden_type"
     assert c.master.particle is None and c.master.particles == []
@@ -185,8 +185,8 @@ def test_load_config_overrides(tmp_path):
 def test_element_scaling():
     c = Config().with_overrides({"cell.width": 2.0, "master.height": 0.9, "slave.height": 0.3,
                                 "slave.texture.rms": 0.1}).resolve()
-    assert c.master.elements == (round(45 * 1.5), 2 * 54)  # 67.5 rounds half up to 68
-    assert c.master.elements == (68, 108)
+    assert c.master.elements == (round(45 * 1.5), 2 * 81)  # 67.5 rounds half up to 68
+    assert c.master.elements == (68, 162)
     assert c.slave.elements == (6, 36)  # 12 · 0.3/0.6, 18 · 2
     tiny = Config().with_overrides({"cell.width": 0.02, "slave.height": 0.02,
                                     "slave.texture.rms": 0.002}).resolve()

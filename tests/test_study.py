@@ -68,14 +68,14 @@ def test_grid_is_cartesian_product_in_file_order(tmp_path):
     c = s.cases[3].config
     assert c.interface.mu == 0.2 and c.cell.width == 2.0
     assert c.master.texture.rms == 0.04 and c.loading.pressure == 0.5  # set + base
-    assert c.master.elements == (45, 108)  # resolved: element size kept at W = 2
+    assert c.master.elements == (45, 162)  # resolved: element size kept at W = 2
     assert len({c.key for c in s.cases}) == 6 and all(len(c.key) == 12 for c in s.cases)
 
 
 def test_case_key_is_the_resolved_config():
     """Giving a default explicitly, or the resolved mesh, does not change the case."""
     a = study_from_dict({"grid": {"interface.mu": [0.1]}}).cases[0]
-    b = study_from_dict({"set": {"master.elements": [45, 54]}, "grid": {"interface.mu": [0.1]}}).cases[0]
+    b = study_from_dict({"set": {"master.elements": [45, 81]}, "grid": {"interface.mu": [0.1]}}).cases[0]
     c = study_from_dict({"grid": {"interface.mu": [0.1000001]}}).cases[0]
     assert a.key == b.key != c.key
 

@@ -37,12 +37,16 @@ REFERENCE_WIDTH = 1.0
 REFERENCE_HEIGHT = 0.6
 #: reference meshes [vertical, horizontal] at W = 1 µm, H = 0.6 µm. SPEC §3 gives the master
 #: [45, 27] "or finer"; with 27 elements across the period the default cell stalls at
-#: U ≈ 0.25 W (MFC 0.19, still rising), with 54 it reaches steady sliding at MFC ≈ 0.222
-#: (docs/verification.md §4), so the master default is twice as fine horizontally. SPEC's
+#: U ≈ 0.25 W (MFC 0.19, still rising); with 54 the homogeneous cell slides (steady MFC
+#: 0.4 % above the extrapolated limit) but the composite cell with the default particle
+#: (MR 8) crushes the thin matrix layer between particle and slave peak at U ≈ 0.13 W;
+#: with 81 the homogeneous cell is within 0.2 % of the limit and the composite cell
+#: completes three passes, within 0.3 % in P2P of [45, 108] (docs/verification.md §4.1,
+#: §6), so the master default is three times as fine horizontally. SPEC's
 #: slave [4, 3] is too stiff under the peak: its steady MFC is 7 % above that of [8, 12],
 #: and [8, 12] and [12, 18] agree to 0.6 % (docs/verification.md §4.1) at almost the same
 #: cost (the slave has few dofs), so the slave default is [12, 18].
-DEFAULT_ELEMENTS = {"slave": (12, 18), "master": (45, 54)}
+DEFAULT_ELEMENTS = {"slave": (12, 18), "master": (45, 81)}
 
 Material = Literal["ogden_type", "neo_hookean"]
 Positive = Annotated[float, Field(gt=0)]
@@ -268,7 +272,7 @@ class Config(_Model):
     def resolve(self) -> Config:
         """A copy with every default that depends on other keys filled in.
 
-        * ``elements`` not given: the reference meshes (slave [12, 18], master [45, 54]
+        * ``elements`` not given: the reference meshes (slave [12, 18], master [45, 81]
           at W = 1, H = 0.6) scaled so the element size stays:
           vertical = max(1, round(nv0 · H / 0.6)), horizontal = max(1, round(nh0 · W / 1)),
           rounding halves up. Given elements are used as is.
