@@ -4,11 +4,15 @@ bilateral + particle cell (issue 3). Prints markdown tables (docs/verification.m
     python benchmarks/particles.py              # convergence table + timing
     python benchmarks/particles.py --timing-only
     python benchmarks/particles.py --alpha-scan --steps-per-pass 8   # smoothness in α
+    python benchmarks/particles.py --default-cell unilateral --workdir runs/bench_particles
 
-All on the gentle 10 µm × 6 µm cell (SPEC §3 variant): the default 1 µm cell does not
-reach steady sliding yet (docs/verification.md §4), so it cannot give a P2P. The
-particle: MR = 8, VF = 0.25 (r = 2.185 µm), centred in the master (d = 2.7 µm,
-y = 3 µm above the mean contact line), α = 0.
+The first three on the gentle 10 µm × 6 µm cell (SPEC §3 variant), particle MR = 8,
+VF = 0.25 (r = 2.185 µm), centred in the master (d = 2.7 µm, y = 3 µm above the mean
+contact line), α = 0. ``--default-cell`` refines the master of a composite default
+1 µm cell (SPEC §5: MR 8 particle, VF 0.25, α = 0, d = 0; ``bilateral`` adds the master
+texture RMS 0.04 µm) through three passes; these runs take hours each on a laptop core,
+so each keeps a checkpoint in ``--workdir`` and a second call resumes it (a finished
+run is read back in seconds).
 """
 
 from __future__ import annotations
@@ -16,8 +20,11 @@ from __future__ import annotations
 import argparse
 import sys
 import time
+from pathlib import Path
 
+from tribocell.checkpoint import load_checkpoint
 from tribocell.config import Config, parse_value
+from tribocell.signal import afc as afc_of
 from tribocell.signal import summarize
 from tribocell.simulate import simulate
 
@@ -87,12 +94,60 @@ def alpha_scan(steps_per_pass: int, n: int = 7) -> None:
     print()
 
 
+#: the composite default 1 µm cells of SPEC §5, and the master meshes they are refined on
+DEFAULT_CELLS = {"unilateral": {"master.particle.mr": 8.0},
+                 "bilateral": {"master.particle.mr": 8.0, "master.texture.rms": 0.04}}
+DEFAULT_MESHES = ([45, 54], [45, 81], [45, 108])
+
+
+def default_cell(kind: str, workdir: Path, meshes) -> None:
+    """P2P and AFC of a composite default cell under master refinement across the period."""
+    import numpy as np
+
+    workdir.mkdir(parents=True, exist_ok=True)
+    print(f"### {kind} composite default 1 µm cell (MR 8, α = 0), 3 passes, master refinement\n")
+    print("| master mesh | master dofs | status | U reached (µm) | steps (regularized) | Newton its "
+          "| AFC | P2P | pass 2 / pass 3 mean | wall, all resumes (s) |")
+    print("|---|---|---|---|---|---|---|---|---|---|")
+    rows = []
+    for mesh in meshes:
+        ck = workdir / f"{kind}_{mesh[0]}x{mesh[1]}.npz"
+        cfg = Config().with_overrides({**DEFAULT_CELLS[kind], "master.elements": list(mesh), **EXTRA})
+        meta = load_checkpoint(ck).meta if ck.exists() else {}
+        done = meta.get("status") == "converged"
+        # a finished run is only read back (rewriting it would add the read to its wall time)
+        r = simulate(cfg, checkpoint=None if done else ck, resume=ck if ck.exists() else None)
+        s = summarize(r)
+        u, mfc = np.asarray(r["slide"]), np.asarray(r["mfc"])
+        # time averages over each pass (the steps are uneven), as the AFC
+        means = [afc_of(u, mfc, r.sliding & (u >= k - 1e-9) & (u <= k + 1 + 1e-9)) for k in (1.0, 2.0)]
+        afc, p2p = s["afc"], s["p2p"]
+        wall = meta["wall_seconds"] if done else r.wall_seconds
+        fmt = (lambda v: "—" if v is None or v != v else f"{v:.5f}")
+        print(f"| {list(mesh)} | {2 * (mesh[0] + 2) * mesh[1]} | {r.status[:60]} | {u.max():.4f} "
+              f"| {r.n_steps} ({int(np.asarray(r['regularized']).sum())}) | {int(np.asarray(r['newton_iterations']).sum())} "
+              f"| {fmt(afc)} | {fmt(p2p)} | {fmt(means[0])} / {fmt(means[1])} | {wall:.0f} |", flush=True)
+        if r.converged:
+            rows.append((mesh, afc, p2p))
+    if len(rows) > 1:
+        mesh, afc, p2p = rows[-1]
+        print(f"\nagainst {list(mesh)}: " + ", ".join(
+            f"{list(m)} AFC {abs(a - afc) / abs(afc):.2%}, P2P {abs(p - p2p) / abs(p2p):.2%}" for m, a, p in rows[:-1]))
+    print()
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--steps-per-pass", type=int, default=16)
     ap.add_argument("--timing-only", action="store_true")
     ap.add_argument("--alpha-scan", action="store_true", help="only the scan of α = k/36, k = 0..N-1")
     ap.add_argument("--n-alpha", type=int, default=7, metavar="N")
+    ap.add_argument("--default-cell", choices=sorted(DEFAULT_CELLS), default=None,
+                    help="only the master refinement of this composite default 1 µm cell")
+    ap.add_argument("--workdir", type=Path, default=Path("runs/bench_particles"),
+                    help="checkpoints of --default-cell, resumed when present")
+    ap.add_argument("--mesh", action="append", default=None, metavar="NV,NH",
+                    help="--default-cell master mesh (repeatable; default 45,54 45,81 45,108)")
     ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                     help="a config override applied to every case (repeatable)")
     args = ap.parse_args(argv)
@@ -101,6 +156,10 @@ def main(argv=None) -> int:
         if not sep:
             ap.error(f"--set {item!r}: expected KEY=VALUE")
         EXTRA[key.strip()] = parse_value(value.strip())
+    if args.default_cell:
+        meshes = [tuple(int(v) for v in m.split(",")) for m in args.mesh] if args.mesh else DEFAULT_MESHES
+        default_cell(args.default_cell, args.workdir, meshes)
+        return 0
     if args.alpha_scan:
         alpha_scan(args.steps_per_pass, args.n_alpha)
         return 0
