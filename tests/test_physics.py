@@ -144,6 +144,28 @@ def test_afc_converges_under_master_mesh_refinement(gentle):
     assert d2 < 1e-4 * afc[2]
 
 
+def test_afc_and_p2p_converge_under_step_refinement():
+    """SPEC §6: AFC and P2P converge under step refinement. The bilateral gentle cell
+    (its MFC oscillates, so the steps sample a signal that varies) over two passes at 8,
+    16 and 32 steps per pass, i.e. sliding steps of 2, 1 and ½ master elements. The
+    trapezoidal AFC has a sampling error O(h²), so its change should shrink at least
+    fourfold per halving (measured: 1.6e-5, then 9e-7); P2P's extremes are refined by
+    eq. 8.2, but the stick–slip path is integrated in steps too, so it is asked to
+    converge at least linearly (measured: 4.0e-5, then 1.4e-5)."""
+    runs = [simulate(cell(GENTLE, **{"master.texture.rms": 0.04, "loading.passes": 2.0,
+                                     "loading.steps_per_pass": n})) for n in (8, 16, 32)]
+    assert all(r.converged for r in runs), [r.status for r in runs]
+    assert [r.n_steps for r in runs] == sorted({r.n_steps for r in runs})  # the steps do get finer
+    s = [summarize(r) for r in runs]
+    # the last change, relative: measured 9e-6 (AFC) and 1.3e-3 (P2P)
+    for key, ratio, rel in (("afc", 0.25, 1e-4), ("p2p", 0.5, 3e-3)):
+        v = [x[key] for x in s]
+        d1, d2 = abs(v[1] - v[0]), abs(v[2] - v[1])
+        assert d1 > 0, key
+        assert d2 < ratio * d1, (key, v)
+        assert d2 < rel * abs(v[2]), (key, v)
+
+
 @pytest.mark.parametrize("damping", [None, 1.0])
 def test_newton_converges_quadratically(damping):
     """A sliding step solved to round-off: the order estimated from the last three
