@@ -14,6 +14,10 @@ snap, stick-slip snap or numerical failure).
     python benchmarks/hard_regimes.py --corners ...            # the 16 corners of the box
     python benchmarks/hard_regimes.py --passes 0.5 --base examples/cell_10um.toml \\
         --set master.particle.vf=0.25 --set master.particle.shift=2.5   # quick look
+    python benchmarks/hard_regimes.py --corners --homogeneous --timeout 1800   # no particle
+
+``--homogeneous`` drops the particle (and with it the MR range: 8 corners of μ, p̄, G_s).
+``--timeout`` stops a case after that many seconds; it keeps its steps and says so.
 
 Runs are sequential and in-process (one core); a full table on the default cell takes
 hours here.
@@ -22,6 +26,7 @@ hours here.
 from __future__ import annotations
 
 import argparse
+import signal
 import time
 
 from tribocell.config import ConfigError, load_config
@@ -46,15 +51,25 @@ ENDS = [("interface.mu", "mu", (0.0, 0.5)), ("master.particle.mr", "MR", (1e-4, 
         ("loading.pressure", "p", (0.05, 2.0)), ("slave.shear_modulus", "G_s", (0.5, 100.0))]
 
 
-def corner_cases():
-    """The 16 corners of the box: every combination of the ends of the four ranges."""
+def corner_cases(homogeneous: bool = False):
+    """The 16 corners of the box: every combination of the ends of the four ranges (8,
+    without MR, for a master without particle)."""
     from itertools import product
 
+    ends = [e for e in ENDS if not (homogeneous and e[0].startswith("master.particle"))]
     cases = []
-    for values in product(*(ends for _, _, ends in ENDS)):
-        label = " ".join(f"{short}={v:g}" for (_, short, _), v in zip(ENDS, values))
-        cases.append((label, {key: v for (key, _, _), v in zip(ENDS, values)}))
+    for values in product(*(v for _, _, v in ends)):
+        label = " ".join(f"{short}={v:g}" for (_, short, _), v in zip(ends, values))
+        cases.append((label, {key: v for (key, _, _), v in zip(ends, values)}))
     return cases
+
+
+class _Timeout(KeyboardInterrupt):
+    """Raised by the alarm; simulate() treats it as an interrupt and keeps the steps."""
+
+
+def _alarm(signum, frame):
+    raise _Timeout(f"by the {_alarm.seconds} s timeout")  # the run's status says so
 
 
 def _verdict(r) -> str:
@@ -79,11 +94,17 @@ def main(argv=None):
     ap.add_argument("--only", nargs="*", help="labels of the cases to run (default: all)")
     ap.add_argument("--corners", action="store_true",
                     help="run the 16 corners of the box instead of one end of one range per case")
+    ap.add_argument("--homogeneous", action="store_true", help="no particle in the master (no MR cases)")
+    ap.add_argument("--timeout", type=int, default=0, metavar="S", help="stop a case after S seconds (0: none)")
     args = ap.parse_args(argv)
-    base = load_config(args.base, ["master.particle.mr=8", "master.particle.shift=-0.02",
-                                   f"loading.passes={args.passes}", *args.set])
+    particle = [] if args.homogeneous else ["master.particle.mr=8", "master.particle.shift=-0.02"]
+    base = load_config(args.base, [*particle, f"loading.passes={args.passes}", *args.set])
     rows = []
-    cases = corner_cases() if args.corners else CASES
+    cases = corner_cases(args.homogeneous) if args.corners else CASES
+    if args.homogeneous:
+        cases = [(label, over) for label, over in cases if not any(k.startswith("master.particle") for k in over)]
+    signal.signal(signal.SIGALRM, _alarm)
+    _alarm.seconds = args.timeout
     w = max(len(label) for label, _ in cases)
     print(f"{'case':<{w}} {'completed':>9} {'regularized':>11} {'relaxed':>7} {'semi-smooth':>11} {'wall s':>8} "
           f"{'AFC':>9} {'P2P':>9} {'failure':>10}  status")
@@ -96,7 +117,14 @@ def main(argv=None):
             print(f"{label:<{w}} {'invalid':>9} {'':>11} {'':>7} {'':>11} {'':>8} {'':>9} {'':>9} {'':>10}  {err}")
             continue
         t0 = time.perf_counter()
-        r = simulate(cfg)
+        signal.alarm(args.timeout)
+        try:
+            r = simulate(cfg)
+        except KeyboardInterrupt:  # the alarm fired outside simulate's own guard
+            print(f"{label:<{w}} {'timed out':>9}  after {args.timeout} s, no steps kept", flush=True)
+            continue
+        finally:
+            signal.alarm(0)
         s = summarize(r)
         n_reg = int(r.steps["regularized"].sum())
         n_rel = int(r.steps["relaxed"].sum())
