@@ -40,9 +40,10 @@ REFERENCE_HEIGHT = 0.6
 #: U ≈ 0.25 W (MFC 0.19, still rising); with 54 the homogeneous cell slides (steady MFC
 #: 0.4 % above the extrapolated limit) but the composite cell with the default particle
 #: (MR 8) crushes the thin matrix layer between particle and slave peak at U ≈ 0.13 W;
-#: with 81 the homogeneous cell is within 0.2 % of the limit and the composite cell
-#: completes three passes, within 0.3 % in P2P of [45, 108] (docs/verification.md §4.1,
-#: §6), so the master default is three times as fine horizontally. SPEC's
+#: with 81 the homogeneous cell is within 0.2 % of the limit and both composite cells
+#: (unilateral, bilateral) complete three passes, within 0.3 % in P2P of [45, 108]
+#: (docs/verification.md §4.1, §6), so the master default is three times as fine
+#: horizontally. SPEC's
 #: slave [4, 3] is too stiff under the peak: its steady MFC is 7 % above that of [8, 12],
 #: and [8, 12] and [12, 18] agree to 0.6 % (docs/verification.md §4.1) at almost the same
 #: cost (the slave has few dofs), so the slave default is [12, 18].
