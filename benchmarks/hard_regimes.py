@@ -132,7 +132,7 @@ def main(argv=None):
         row = (label, r.converged, n_reg, time.perf_counter() - t0, s["afc"], s["p2p"], r.status, n_rel, n_ssn)
         rows.append(row)
         print(f"{label:<{w}} {'yes' if r.converged else 'no':>9} {n_reg:>11d} {n_rel:>7d} {n_ssn:>11d} {row[3]:8.1f} "
-              f"{s['afc']:9.5f} {s['p2p']:9.5f} {_verdict(r):>10}  {r.status[:100]}", flush=True)
+              f"{s['afc']:9.5f} {s['p2p']:9.5f} {_verdict(r):>10}  {r.status}", flush=True)
     done = sum(r[1] for r in rows)
     print(f"\n{done}/{len(rows)} completed, {sum(r[2] for r in rows)} regularized, "
           f"{sum(r[7] for r in rows)} relaxed and {sum(r[8] for r in rows)} semi-smooth steps in all")
