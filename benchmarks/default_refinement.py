@@ -22,9 +22,9 @@ from __future__ import annotations
 
 import argparse
 import shlex
-import signal
 
 import numpy as np
+from _timelimit import time_limit  # benchmarks/ is on the path when a script runs
 
 from tribocell.config import load_config
 from tribocell.model import Model
@@ -37,15 +37,6 @@ CASES = [
     "master.elements=[45,81] slave.elements=[8,12]",
     "master.elements=[68,81] slave.elements=[8,12]",
 ]
-
-
-class _Timeout(KeyboardInterrupt):
-    """Raised by the alarm; simulate() treats it as an interrupt and keeps the steps."""
-
-
-def _alarm(signum, frame):
-    _alarm.fired = True
-    raise _Timeout
 
 
 def window_stats(r, lo, hi):
@@ -68,16 +59,13 @@ def run_case(case, common, window, timeout):
     cfg = load_config(None, common + case)
     n = Model(cfg.resolve()).n
     name = " ".join(case) or "(default cell)"
-    _alarm.fired = False
-    signal.alarm(timeout)
-    try:
-        r = simulate(cfg)
-    except KeyboardInterrupt:  # the alarm fired outside simulate's own guard
-        return f"| {name} | {n} | timed out ({timeout} s), no steps kept | — | — | — | — | ≥ {timeout} |"
-    finally:
-        signal.alarm(0)
+    with time_limit(timeout) as limit:
+        try:
+            r = simulate(cfg)
+        except KeyboardInterrupt:  # the alarm fired outside simulate's own guard
+            return f"| {name} | {n} | timed out ({timeout} s), no steps kept | — | — | — | — | ≥ {timeout} |"
     status = "ok" if r.converged else short_status(r.status)
-    if _alarm.fired:
+    if limit["fired"]:
         status = f"timed out ({timeout} s) at " + status.split(" at ", 1)[-1]
     ws = window_stats(r, *window)
     if ws is None:
@@ -100,7 +88,6 @@ def main(argv=None):
                     help="steady window in U/W (default 0.4 0.6)")
     ap.add_argument("--timeout", type=int, default=2400, help="seconds per case (default 2400)")
     args = ap.parse_args(argv)
-    signal.signal(signal.SIGALRM, _alarm)
     common = [f"loading.passes={args.passes}"] + args.set
     print("every case:", " ".join(common), f"| window {args.window[0]} ≤ U/W ≤ {args.window[1]}")
     print("\n| case | dofs | status | MFC mean | MFC max−min | steps | Newton its | wall s |")

@@ -26,8 +26,9 @@ hours here.
 from __future__ import annotations
 
 import argparse
-import signal
 import time
+
+from _timelimit import time_limit  # benchmarks/ is on the path when a script runs
 
 from tribocell.config import ConfigError, load_config
 from tribocell.signal import summarize
@@ -64,14 +65,6 @@ def corner_cases(homogeneous: bool = False):
     return cases
 
 
-class _Timeout(KeyboardInterrupt):
-    """Raised by the alarm; simulate() treats it as an interrupt and keeps the steps."""
-
-
-def _alarm(signum, frame):
-    raise _Timeout(f"by the {_alarm.seconds} s timeout")  # the run's status says so
-
-
 def _verdict(r) -> str:
     """The verdict of a failure (theory §7.10): collapse (a state near inversion), pierced
     (the last attempts pierced the master's surface, theory §7.4), else the stability
@@ -100,11 +93,11 @@ def main(argv=None):
     particle = [] if args.homogeneous else ["master.particle.mr=8", "master.particle.shift=-0.02"]
     base = load_config(args.base, [*particle, f"loading.passes={args.passes}", *args.set])
     rows = []
-    cases = corner_cases(args.homogeneous) if args.corners else CASES
-    if args.homogeneous:
-        cases = [(label, over) for label, over in cases if not any(k.startswith("master.particle") for k in over)]
-    signal.signal(signal.SIGALRM, _alarm)
-    _alarm.seconds = args.timeout
+    if args.corners:
+        cases = corner_cases(args.homogeneous)
+    else:  # without a particle the MR cases have nothing to set
+        cases = [(label, over) for label, over in CASES
+                 if not (args.homogeneous and any(k.startswith("master.particle") for k in over))]
     w = max(len(label) for label, _ in cases)
     print(f"{'case':<{w}} {'completed':>9} {'regularized':>11} {'relaxed':>7} {'semi-smooth':>11} {'wall s':>8} "
           f"{'AFC':>9} {'P2P':>9} {'failure':>10}  status")
@@ -117,14 +110,12 @@ def main(argv=None):
             print(f"{label:<{w}} {'invalid':>9} {'':>11} {'':>7} {'':>11} {'':>8} {'':>9} {'':>9} {'':>10}  {err}")
             continue
         t0 = time.perf_counter()
-        signal.alarm(args.timeout)
-        try:
-            r = simulate(cfg)
-        except KeyboardInterrupt:  # the alarm fired outside simulate's own guard
-            print(f"{label:<{w}} {'timed out':>9}  after {args.timeout} s, no steps kept", flush=True)
-            continue
-        finally:
-            signal.alarm(0)
+        with time_limit(args.timeout):
+            try:
+                r = simulate(cfg)
+            except KeyboardInterrupt:  # the alarm fired outside simulate's own guard
+                print(f"{label:<{w}} {'timed out':>9}  after {args.timeout} s, no steps kept", flush=True)
+                continue
         s = summarize(r)
         n_reg = int(r.steps["regularized"].sum())
         n_rel = int(r.steps["relaxed"].sum())

@@ -45,6 +45,11 @@ MESHES = ([8, 16], [12, 24], [18, 36], [27, 54])
 EXTRA: dict = {}
 
 
+def master_dofs(mesh) -> int:
+    """Displacement dofs of a degree-2 master [vertical, horizontal] (periodic across)."""
+    return 2 * (mesh[0] + 2) * mesh[1]
+
+
 def run(over: dict) -> tuple[dict, float, object]:
     cfg = Config().with_overrides({**BASE, **over, **EXTRA})
     t0 = time.perf_counter()
@@ -58,7 +63,7 @@ def convergence(steps_per_pass: int) -> None:
     print("|---|---|---|---|---|---|")
     for mesh in MESHES:
         s, wall, r = run({"master.elements": mesh, "loading.passes": 2.0, "loading.steps_per_pass": steps_per_pass})
-        dofs = 2 * (mesh[0] + 2) * mesh[1]
+        dofs = master_dofs(mesh)
         print(f"| {mesh} | {dofs} | {s['p2p']:.5f} | {s['afc']:.5f} | {r.status} | {wall:.0f} |", flush=True)
     print()
 
@@ -105,6 +110,7 @@ def default_cell(kind: str, workdir: Path, meshes) -> None:
     import numpy as np
 
     workdir.mkdir(parents=True, exist_ok=True)
+    fmt = (lambda v: "—" if v is None or v != v else f"{v:.5f}")  # None/NaN: no steady window
     print(f"### {kind} composite default 1 µm cell (MR 8, α = 0), 3 passes, master refinement\n")
     print("| master mesh | master dofs | status | U reached (µm) | steps (regularized) | Newton its "
           "| AFC | P2P | pass 2 / pass 3 mean | wall, all resumes (s) |")
@@ -113,18 +119,17 @@ def default_cell(kind: str, workdir: Path, meshes) -> None:
     for mesh in meshes:
         ck = workdir / f"{kind}_{mesh[0]}x{mesh[1]}.npz"
         cfg = Config().with_overrides({**DEFAULT_CELLS[kind], "master.elements": list(mesh), **EXTRA})
-        meta = load_checkpoint(ck).meta if ck.exists() else {}
-        done = meta.get("status") == "converged"
+        kept = load_checkpoint(ck) if ck.exists() else None
+        done = kept is not None and kept.meta["status"] == "converged"
         # a finished run is only read back (rewriting it would add the read to its wall time)
-        r = simulate(cfg, checkpoint=None if done else ck, resume=ck if ck.exists() else None)
+        r = simulate(cfg, checkpoint=None if done else ck, resume=kept)
         s = summarize(r)
         u, mfc = np.asarray(r["slide"]), np.asarray(r["mfc"])
         # time averages over each pass (the steps are uneven), as the AFC
         means = [afc_of(u, mfc, r.sliding & (u >= k - 1e-9) & (u <= k + 1 + 1e-9)) for k in (1.0, 2.0)]
         afc, p2p = s["afc"], s["p2p"]
-        wall = meta["wall_seconds"] if done else r.wall_seconds
-        fmt = (lambda v: "—" if v is None or v != v else f"{v:.5f}")
-        print(f"| {list(mesh)} | {2 * (mesh[0] + 2) * mesh[1]} | {r.status[:60]} | {u.max():.4f} "
+        wall = kept.meta["wall_seconds"] if done else r.wall_seconds
+        print(f"| {list(mesh)} | {master_dofs(mesh)} | {r.status[:60]} | {u.max():.4f} "
               f"| {r.n_steps} ({int(np.asarray(r['regularized']).sum())}) | {int(np.asarray(r['newton_iterations']).sum())} "
               f"| {fmt(afc)} | {fmt(p2p)} | {fmt(means[0])} / {fmt(means[1])} | {wall:.0f} |", flush=True)
         if r.converged:
