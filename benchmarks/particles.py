@@ -5,6 +5,7 @@ bilateral + particle cell (issue 3). Prints markdown tables (docs/verification.m
     python benchmarks/particles.py --timing-only
     python benchmarks/particles.py --alpha-scan --steps-per-pass 8   # smoothness in α
     python benchmarks/particles.py --default-cell unilateral --workdir runs/bench_particles
+    python benchmarks/particles.py --default-alpha 0 1 2 3 4 5 6 7 --workdir runs/bench_alpha
 
 The first three on the gentle 10 µm × 6 µm cell (SPEC §3 variant), particle MR = 8,
 VF = 0.25 (r = 2.185 µm), centred in the master (d = 2.7 µm, y = 3 µm above the mean
@@ -25,6 +26,7 @@ from pathlib import Path
 from tribocell.checkpoint import load_checkpoint
 from tribocell.config import Config, parse_value
 from tribocell.signal import afc as afc_of
+from tribocell.signal import p2p as p2p_of
 from tribocell.signal import summarize
 from tribocell.simulate import simulate
 
@@ -141,6 +143,57 @@ def default_cell(kind: str, workdir: Path, meshes) -> None:
     print()
 
 
+def default_alpha(ks, workdir: Path, passes: float, mesh=(45, 81)) -> None:
+    """AFC and P2P of the unilateral composite default cell at α = k/36 on the default mesh.
+
+    A particle moved by Δα only shifts the steady signal in time (docs/studies.md), so AFC and
+    P2P depend on α only through where the particle and the step grid fall on the
+    master's elements: the phase NH·α/2 mod 1, in elements. On NH = 81, α = k/36 has
+    phase k/8 mod 1, so k = 0..7 sample one element at 1/8 and every other position of
+    the 1/36 grid on [−1, 1] repeats one of them. Each k keeps a checkpoint
+    ``alpha_k{k}.npz`` in ``workdir`` and is resumed; the values are over U ∈ [1, 2] µm
+    (the second pass), so runs of 2 and of 3 passes compare.
+    """
+    import numpy as np
+
+    workdir.mkdir(parents=True, exist_ok=True)
+    nh = mesh[1]
+    print(f"### unilateral composite default cell (MR 8, VF 0.25, d = 0), master {list(mesh)}, "
+          f"α = k/36; AFC and P2P over the second pass\n")
+    print("| k | α | phase (elements) | status | steps (regularized) | Newton its | AFC | P2P | wall (s) |")
+    print("|---|---|---|---|---|---|---|---|---|")
+    rows = []
+    for k in ks:
+        alpha = k / 36
+        ck = workdir / f"alpha_k{k}.npz"
+        kept = load_checkpoint(ck) if ck.exists() else None
+        done = kept is not None and kept.meta["status"] == "converged"
+        run_passes = max(passes, kept.slide / kept.config.cell.width) if done else passes
+        cfg = Config().with_overrides({**DEFAULT_CELLS["unilateral"], "master.elements": list(mesh),
+                                       "master.particle.alpha": alpha, "loading.passes": run_passes, **EXTRA})
+        r = simulate(cfg, checkpoint=None if done else ck, resume=kept)
+        u, t, mfc = np.asarray(r["slide"]), r.steps["t_over_T"], np.asarray(r["mfc"])
+        w = r.sliding & (u >= 1.0 - 1e-9) & (u <= 2.0 + 1e-9)
+        ok = r.converged or u.max() >= 2.0 - 1e-9
+        a, p = (afc_of(t, mfc, w), p2p_of(mfc, w, t)) if ok else (float("nan"), float("nan"))
+        wall = kept.meta["wall_seconds"] if done else r.wall_seconds
+        phase = (nh * alpha / 2) % 1.0
+        print(f"| {k} | {alpha:.5f} | {phase:.3f} | {r.status[:60]} "
+              f"| {r.n_steps} ({int(np.asarray(r['regularized']).sum())}) "
+              f"| {int(np.asarray(r['newton_iterations']).sum())} | {a:.6f} | {p:.6f} | {wall:.0f} |", flush=True)
+        if ok:
+            rows.append((phase, a, p))
+    if len(rows) > 1:
+        rows.sort()
+        ph, a, p = (np.array(v) for v in zip(*rows))
+        print(f"\nover {len(rows)} phases: AFC {a.min():.6f} to {a.max():.6f} (spread {a.max() - a.min():.2e}), "
+              f"P2P {p.min():.6f} to {p.max():.6f} (spread {p.max() - p.min():.2e})")
+        print("neighbouring phases: " + ", ".join(
+            f"{ph[i]:.3f}→{ph[i + 1]:.3f}: ΔAFC {a[i + 1] - a[i]:+.1e}, ΔP2P {p[i + 1] - p[i]:+.1e}"
+            for i in range(len(rows) - 1)))
+    print()
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--steps-per-pass", type=int, default=16)
@@ -149,6 +202,9 @@ def main(argv=None) -> int:
     ap.add_argument("--n-alpha", type=int, default=7, metavar="N")
     ap.add_argument("--default-cell", choices=sorted(DEFAULT_CELLS), default=None,
                     help="only the master refinement of this composite default 1 µm cell")
+    ap.add_argument("--default-alpha", type=int, nargs="+", default=None, metavar="K",
+                    help="only the unilateral composite default cell at α = K/36 on the default mesh")
+    ap.add_argument("--passes", type=float, default=2.0, help="--default-alpha passes (default 2)")
     ap.add_argument("--workdir", type=Path, default=Path("runs/bench_particles"),
                     help="checkpoints of --default-cell, resumed when present")
     ap.add_argument("--mesh", action="append", default=None, metavar="NV,NH",
@@ -164,6 +220,9 @@ def main(argv=None) -> int:
     if args.default_cell:
         meshes = [tuple(int(v) for v in m.split(",")) for m in args.mesh] if args.mesh else DEFAULT_MESHES
         default_cell(args.default_cell, args.workdir, meshes)
+        return 0
+    if args.default_alpha:
+        default_alpha(args.default_alpha, args.workdir, args.passes)
         return 0
     if args.alpha_scan:
         alpha_scan(args.steps_per_pass, args.n_alpha)
