@@ -67,6 +67,23 @@ def test_alpha_minus_one_and_plus_one_give_the_same_phase():
     np.testing.assert_allclose(a.phi, b.phi, rtol=0, atol=1e-12)
 
 
+def test_moving_the_particle_by_whole_elements_rolls_its_phase():
+    """On a flat master a shift of α by 2m/NH (m elements) moves the phase field by m
+    element columns and changes nothing else: AFC and P2P then depend on α only through
+    NH·α/2 mod 1 (benchmarks/particles.py --default-alpha scans one element on it)."""
+    base = Config().with_overrides({"master.particle": {"mr": 8.0, "alpha": 0.1}}).resolve()
+    ny, nx = base.master.elements
+    a = master_phase(base)
+    for m in (1, 3, -7):
+        b = master_phase(base.with_overrides({"master.particle.alpha": 0.1 + 2 * m / nx}).resolve())
+        rolled = np.roll(a.phi.reshape(1, ny, nx, -1), m, axis=2).reshape(a.phi.shape)
+        np.testing.assert_allclose(b.phi, rolled, rtol=0, atol=1e-12)
+        assert b.area[0] == pytest.approx(a.area[0], rel=1e-13)
+    # a shift by part of an element is not a roll: the cut tiles change
+    c = master_phase(base.with_overrides({"master.particle.alpha": 0.1 + 1 / nx}).resolve())
+    assert np.abs(c.phi - np.roll(a.phi.reshape(1, ny, nx, -1), 1, axis=2).reshape(a.phi.shape)).max() > 0.1
+
+
 def test_mr_one_reproduces_the_homogeneous_master_bit_for_bit():
     base = cell(GENTLE)
     hom = Model(base.resolve())
