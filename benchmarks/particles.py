@@ -143,7 +143,7 @@ def default_cell(kind: str, workdir: Path, meshes) -> None:
     print()
 
 
-def default_alpha(ks, workdir: Path, passes: float, mesh=(45, 81)) -> None:
+def default_alpha(ks, workdir: Path, passes: float, mesh=(45, 81), figure: Path | None = None) -> None:
     """AFC and P2P of the unilateral composite default cell at α = k/36 on the default mesh.
 
     A particle moved by Δα only shifts the steady signal in time (docs/studies.md), so AFC and
@@ -162,7 +162,7 @@ def default_alpha(ks, workdir: Path, passes: float, mesh=(45, 81)) -> None:
           f"α = k/36; AFC and P2P over the second pass\n")
     print("| k | α | phase (elements) | status | steps (regularized) | Newton its | AFC | P2P | wall (s) |")
     print("|---|---|---|---|---|---|---|---|---|")
-    rows = []
+    rows, signals = [], {}
     for k in ks:
         alpha = k / 36
         ck = workdir / f"alpha_k{k}.npz"
@@ -183,6 +183,15 @@ def default_alpha(ks, workdir: Path, passes: float, mesh=(45, 81)) -> None:
               f"| {int(np.asarray(r['newton_iterations']).sum())} | {a:.6f} | {p:.6f} | {wall:.0f} |", flush=True)
         if ok:
             rows.append((phase, a, p))
+            signals[k] = (u[r.sliding], mfc[r.sliding])
+    if 0 in signals and len(signals) > 1:
+        # the signal at α against the α = 0 one advanced by αT/2 (docs/studies.md), over pass 2
+        u0, f0 = signals[0]
+        print("\nf_k(U) − f_0(U + α/2) over pass 2, RMS in time / on the grid of base steps: " + ", ".join(
+            "k = {}: {:.1e} / {:.1e}".format(k, *_shift_rms(u0, f0, *signals[k], k / 36, nh))
+            for k in sorted(signals) if k))
+    if figure is not None:
+        _alpha_figure(figure, signals, rows, mesh)
     if len(rows) > 1:
         rows.sort()
         ph, a, p = (np.array(v) for v in zip(*rows))
@@ -192,6 +201,45 @@ def default_alpha(ks, workdir: Path, passes: float, mesh=(45, 81)) -> None:
             f"{ph[i]:.3f}→{ph[i + 1]:.3f}: ΔAFC {a[i + 1] - a[i]:+.1e}, ΔP2P {p[i + 1] - p[i]:+.1e}"
             for i in range(len(rows) - 1)))
     print()
+
+
+def _shift_rms(u0, f0, u, f, alpha: float, nh: int) -> tuple[float, float]:
+    """f(U) − f0(U + α/2) over pass 2 (W = 1 µm: U in passes), f0 interpolated: its RMS
+    in time (the snaps' dense steps weigh by their length) and its RMS on the base-step
+    grid U = j/NH."""
+    import numpy as np
+
+    w = (u >= 1.0 - 1e-9) & (u <= 2.0 + 1e-9)
+    uw, d = u[w], f[w] - np.interp(u[w] + alpha / 2, u0, f0)
+    timed = np.sqrt(np.trapezoid(d**2, uw) / (uw[-1] - uw[0]))
+    frac = (uw * nh) % 1.0
+    grid = (frac < 1e-6) | (frac > 1 - 1e-6)
+    return float(timed), float(np.sqrt(np.mean(d[grid] ** 2)))
+
+
+def _alpha_figure(path: Path, signals: dict, rows: list, mesh) -> None:
+    """Pass 2 of each signal moved back by α/2, and AFC and P2P over the phase."""
+    import numpy as np
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    fig = Figure(figsize=(10, 3.8), layout="constrained")
+    FigureCanvasAgg(fig)
+    ax, bx = fig.subplots(1, 2, width_ratios=[2, 1])
+    for k in sorted(signals):
+        u, f = signals[k]
+        w = (u >= 1.0 - 1e-9) & (u <= 2.0 + 1e-9)
+        ax.plot(u[w] + k / 72 - 1.0, f[w], lw=1, label=f"α = {k}/36")
+    ax.set(xlabel="U/W − 1 + α/2 (pass 2, moved by the particle's shift)", ylabel="MFC",
+           title=f"unilateral composite default cell, master {list(mesh)}")
+    ax.legend(fontsize=7, ncol=2)
+    ph, a, p = (np.array(v) for v in zip(*sorted(rows))) if rows else ([], [], [])
+    bx.plot(ph, (np.asarray(a) - np.mean(a)) * 1e4, "o-", label="AFC − mean")
+    bx.plot(ph, (np.asarray(p) - np.mean(p)) * 1e4, "s-", label="P2P − mean")
+    bx.set(xlabel="phase N_H·α/2 mod 1 (elements)", ylabel="× 10⁻⁴", title="over one element")
+    bx.legend(fontsize=8)
+    fig.savefig(path, dpi=120)
+    print(f"wrote {path}")
 
 
 def main(argv=None) -> int:
@@ -205,6 +253,7 @@ def main(argv=None) -> int:
     ap.add_argument("--default-alpha", type=int, nargs="+", default=None, metavar="K",
                     help="only the unilateral composite default cell at α = K/36 on the default mesh")
     ap.add_argument("--passes", type=float, default=2.0, help="--default-alpha passes (default 2)")
+    ap.add_argument("--figure", type=Path, default=None, help="--default-alpha: write this PNG")
     ap.add_argument("--workdir", type=Path, default=Path("runs/bench_particles"),
                     help="checkpoints of --default-cell, resumed when present")
     ap.add_argument("--mesh", action="append", default=None, metavar="NV,NH",
@@ -222,7 +271,7 @@ def main(argv=None) -> int:
         default_cell(args.default_cell, args.workdir, meshes)
         return 0
     if args.default_alpha:
-        default_alpha(args.default_alpha, args.workdir, args.passes)
+        default_alpha(args.default_alpha, args.workdir, args.passes, figure=args.figure)
         return 0
     if args.alpha_scan:
         alpha_scan(args.steps_per_pass, args.n_alpha)
