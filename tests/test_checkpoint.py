@@ -37,12 +37,12 @@ def interrupt_at(monkeypatch, when):
     ``when``-th one, or the first for which ``when(stepper)`` holds."""
     orig, calls = Stepper.advance, [0]
 
-    def advance(self, U, p, sliding, v_fixed=None):
+    def advance(self, U, p, sliding, v_fixed=None, probe=False):
         if sliding:
             calls[0] += 1
             if (when(self) if callable(when) else calls[0] == when):
                 raise KeyboardInterrupt
-        return orig(self, U, p, sliding, v_fixed)
+        return orig(self, U, p, sliding, v_fixed, probe)
 
     monkeypatch.setattr(Stepper, "advance", advance)
 

@@ -220,11 +220,11 @@ def test_a_crawling_slide_falls_back_then_stops_with_its_reason(monkeypatch):
     # every step wider than 1/1000 of the base step fails: the slide converges, but crawls
     advance = solver_mod.Stepper.advance
 
-    def narrow(self, U, p, sliding, v_fixed=None):
+    def narrow(self, U, p, sliding, v_fixed=None, probe=False):
         base = self.W / self.cfg.loading.steps_per_pass
         if sliding and abs(U - self.U) > base / 1000:
             return solver_mod.StepOutcome(self.q, None, 0, False, "sabotaged", [])
-        return advance(self, U, p, sliding, v_fixed)
+        return advance(self, U, p, sliding, v_fixed, probe)
 
     monkeypatch.setattr(solver_mod.Stepper, "advance", narrow)
     r = simulate(cell(FLAT))
@@ -245,10 +245,10 @@ def test_a_step_that_fails_at_the_minimum_is_relaxed_to_the_quasi_static_equilib
     U_star = 0.6 * W
     advance = solver_mod.Stepper.advance
 
-    def blocked(self, U, p, sliding, v_fixed=None):
+    def blocked(self, U, p, sliding, v_fixed=None, probe=False):
         if sliding and self.U < U_star <= U:
             return solver_mod.StepOutcome(self.q, None, 0, False, "sabotaged", [])
-        return advance(self, U, p, sliding, v_fixed)
+        return advance(self, U, p, sliding, v_fixed, probe)
 
     monkeypatch.setattr(solver_mod.Stepper, "advance", blocked)
     r = simulate(cfg)

@@ -97,7 +97,7 @@ def test_sliding_steps_are_whole_master_elements_and_return_to_that_grid():
     for sgn in (1.0, -1.0):
         tried, failed = [], []
 
-        def advance(U, p, sliding):
+        def advance(U, p, sliding, probe=False):
             tried.append(abs(U) / base)
             if np.isclose(tried[-1], 4.0) and not failed:  # the first try at 4 fails
                 failed.append(U)
@@ -133,9 +133,9 @@ def test_the_predictor_that_solved_the_last_sliding_step_is_tried_first():
         calls[-1].append((st.newton.max_correction is not None, out.converged))
         return out, cs
 
-    def logged_advance(U, p, sliding, v_fixed=None):
+    def logged_advance(U, p, sliding, v_fixed=None, probe=False):
         calls.append([])
-        return advance(U, p, sliding, v_fixed)
+        return advance(U, p, sliding, v_fixed, probe)
 
     st._attempt, st.advance = logged_attempt, logged_advance
     st.slide(cfg.cell.width, cfg.loading.steps_per_pass)

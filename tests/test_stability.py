@@ -70,10 +70,10 @@ def test_a_state_that_only_its_stick_nodes_hold_is_called_a_stick_slip_snap():
 def test_a_sliding_failure_says_whether_it_is_a_snap(monkeypatch, negative_mass, verdict):
     advance = solver_mod.Stepper.advance
 
-    def blocked(self, U, p, sliding, v_fixed=None):  # no sliding step passes U = 0.3 W
+    def blocked(self, U, p, sliding, v_fixed=None, probe=False):  # no sliding step passes U = 0.3 W
         if sliding and U > 0.3 * self.W:
             return solver_mod.StepOutcome(self.q, None, 0, False, "sabotaged", [])
-        return advance(self, U, p, sliding, v_fixed)
+        return advance(self, U, p, sliding, v_fixed, probe)
 
     monkeypatch.setattr(solver_mod.Stepper, "advance", blocked)
     if negative_mass:

@@ -15,7 +15,7 @@ def scripted(monkeypatch, longest):
     fails every longer one; returns the record of tried steps (length, passed)."""
     tried = []
 
-    def advance(self, U, p, sliding, v_fixed=None):
+    def advance(self, U, p, sliding, v_fixed=None, probe=False):
         step = abs(U - self.U)
         ok = step <= longest(self.U) * (1 + 1e-9)
         tried.append((step, ok))
@@ -66,3 +66,82 @@ def test_the_step_grows_back_once_longer_steps_pass_again(stepper, monkeypatch):
     k = next(i for i, (s, ok) in enumerate(tried) if ok and s == pytest.approx(base))
     short_after = sum(1 for s, ok in tried[:k] if ok and s < base and s > 0)
     assert short_after - 64 <= MAX_PATIENCE + 8 + 4 + 2
+
+
+def test_a_grid_reset_is_a_probe(monkeypatch):
+    """Quasi-static steps go back to the base step at every grid point; where only half a
+    base step passes, that retry fails once per element. It is a probe: one solve each,
+    not one per predictor (the first failure, of the steady base step, is no probe)."""
+    cfg = cell(GENTLE).resolve()
+    st = Stepper(Model(cfg, top="rigid"), cfg)
+    base = st.base_step(cfg.loading.steps_per_pass)
+    tried = []
+
+    def advance(self, U, p, sliding, v_fixed=None, probe=False):
+        step = abs(U - self.U)
+        ok = step <= 0.5 * base * (1 + 1e-9)
+        tried.append((round(step / base, 9), ok, probe))
+        if ok:
+            self.U = U
+        return SimpleNamespace(converged=ok, reason="" if ok else "scripted failure")
+
+    monkeypatch.setattr(Stepper, "advance", advance)
+    st.slide(32 * base, cfg.loading.steps_per_pass)
+    assert st.U == pytest.approx(32 * base) and not st.dynamic
+    assert [t for t in tried if t[1]] == [(0.5, True, False)] * 64  # the slide is unchanged
+    failed = [t for t in tried if not t[1]]
+    assert len(failed) == 32  # the base step, once per element
+    assert failed[0] == (1.0, False, False) and set(failed[1:]) == {(1.0, False, True)}
+
+
+def test_a_grid_reset_after_one_failure_is_immediate(monkeypatch):
+    """One hard step in steady sliding: cut back once, two half steps, and the next grid
+    point already tries the base step again (and it passes)."""
+    cfg = cell(GENTLE).resolve()
+    st = Stepper(Model(cfg, top="rigid"), cfg)
+    base = st.base_step(cfg.loading.steps_per_pass)
+    hard = (3 * base, 4 * base)
+    tried = scripted(monkeypatch, lambda U: 0.5 * base if hard[0] - 1e-9 <= U < hard[1] - 1e-9 else base)
+    st.slide(8 * base, cfg.loading.steps_per_pass)
+    steps = [round(s / base, 9) for s, ok in tried]
+    oks = [ok for s, ok in tried]
+    assert steps == [1, 1, 1, 1, 0.5, 0.5, 1, 1, 1, 1] and oks.count(False) == 1
+    assert st.loop.dU == base and st.loop.patience == 2
+
+
+def test_a_probe_costs_one_solve_and_a_full_step_every_predictor(monkeypatch):
+    """A doubling is a probe: where its leading attempt fails it is cut back at once,
+    whereas a step of a length that passed before tries every predictor and then the
+    semi-smooth Newton (theory §7.4, §7.9)."""
+    cfg = cell(GENTLE).resolve()
+    st = Stepper(Model(cfg, top="rigid"), cfg)
+    calls = []
+
+    def attempt(self, q_pred, U, p, v_fixed, multipliers=None, contact_solver=None, max_iter=None):
+        calls.append(contact_solver)
+        return SimpleNamespace(converged=False, in_equilibrium=False, reason="scripted"), None
+
+    monkeypatch.setattr(Stepper, "_attempt", attempt)
+    base = st.base_step(cfg.loading.steps_per_pass)
+    assert not st.advance(st.U + base, st.p, True, probe=True).converged
+    assert calls == ["uzawa"]
+    calls.clear()
+    assert not st.advance(st.U + base, st.p, True).converged
+    assert calls.count("uzawa") >= 3 and calls[-1] == "semismooth"
+    # in the slide: the failed doubling of the scripted stretch is a probe
+    tried = []
+
+    def advance(self, U, p, sliding, v_fixed=None, probe=False):
+        step = abs(U - self.U)
+        ok = step <= 0.25 * base * (1 + 1e-9)
+        tried.append((round(step / base, 9), ok, probe))
+        if ok:
+            self.U = U
+        return SimpleNamespace(converged=ok, reason="" if ok else "scripted failure")
+
+    monkeypatch.setattr(Stepper, "advance", advance)
+    st.set_dynamic(1e-5)
+    st.slide(4 * base, cfg.loading.steps_per_pass)
+    assert tried[:2] == [(1.0, False, False), (0.5, False, False)]  # cut-backs: full steps
+    doublings = [(s, ok, pr) for s, ok, pr in tried[2:] if s > 0.25]
+    assert doublings and all(pr and not ok for s, ok, pr in doublings if s == 0.5)

@@ -567,6 +567,7 @@ class SlideLoop:
     #: a doubled step fails, halved when one passes (theory §7.4)
     patience: int = 2
     grown: bool = False  # dU was doubled and has not been tried unclipped since
+    reset: bool = False  # dU was reset to the base step on the grid and not tried since
     release_at: float | None = None  # U beyond which a fallback returns to quasi-static
     recent: list = field(default_factory=list)  # U of the last converged steps, to detect a crawl
 
@@ -783,8 +784,12 @@ class Stepper:
         u[d0 : d0 + nd] = um.ravel()
         return m.reduce(u), (np.maximum(S @ self.cs.lam_bar, 0.0), S @ self.cs.t_bar)
 
-    def advance(self, U, p, sliding, v_fixed=None):
-        """One step to (U, p); returns the outcome, state committed only on success."""
+    def advance(self, U, p, sliding, v_fixed=None, probe=False):
+        """One step to (U, p); returns the outcome, state committed only on success.
+
+        ``probe``: the step is a trial of a longer step (a doubling, theory §7.4), which
+        gets only the leading predictor and contact solver: where that fails the step is
+        cut back at the cost of one solve instead of every predictor's."""
         dU, dp = U - self.U, p - self.p
         preds = []  # (kind, q, multipliers); None: the last multipliers
         transported = sliding and dU != 0 and v_fixed is None
@@ -821,6 +826,8 @@ class Stepper:
         polish = None  # (kind, q, multipliers) where Uzawa's augmentations stalled
         try:
             solvers = self._contact_solvers(sliding)
+            if probe:
+                solvers, preds = solvers[:1], preds[:1]
             for solver in solvers:
                 # Uzawa tries every predictor; the semi-smooth Newton, where it is one of
                 # two, only the one that leads (theory §7.9), after the state where
@@ -1047,7 +1054,11 @@ class Stepper:
             to_grid = (np.floor(j + 1e-9) + 1.0 - j) * base
             step = min(L.dU, abs(U_end - self.U), to_grid)
             U_prev = self.U
-            out = self.advance(self.U + sgn * step, self.p, True)
+            # a doubled step tried unclipped is a probe (a clipped one is no test of it),
+            # and so is the base step tried again on the grid
+            probe = (L.grown or L.reset) and step >= L.dU * (1 - 1e-9)
+            L.reset = False
+            out = self.advance(self.U + sgn * step, self.p, True, probe=probe)
             crawl = False
             if out.converged:
                 if progress is not None:
@@ -1062,8 +1073,8 @@ class Stepper:
                     L.streak, L.grown = 0, True
                 if not self.dynamic and L.dU < base and to_grid - step < 1e-9 * base:
                     # on the grid the transported predictor is exact in steady sliding:
-                    # try the whole base step again (theory §7.4)
-                    L.dU, L.streak, L.grown = base, 0, False
+                    # try the whole base step again (theory §7.4), as a probe
+                    L.dU, L.streak, L.grown, L.reset = base, 0, False, True
                 if L.release_at is not None and sgn * (self.U - L.release_at) >= 0:
                     self.set_dynamic(None)
                     L.release_at = None
