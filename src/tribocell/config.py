@@ -17,7 +17,10 @@ Two coordinates the core relies on, fixed here:
 from __future__ import annotations
 
 import math
-import tomllib
+try:
+    import tomllib
+except ModuleNotFoundError:  # Python 3.10: the same parser, as the tomli package
+    import tomli as tomllib
 import typing
 from collections.abc import Iterable, Mapping, Sequence
 from pathlib import Path

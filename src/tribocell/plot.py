@@ -4,7 +4,6 @@ needed and the pyplot backend of an interactive session is left alone.
 
 from __future__ import annotations
 
-import tomllib
 from pathlib import Path
 
 import numpy as np
@@ -12,6 +11,7 @@ from matplotlib.axes import Axes
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
+from .config import tomllib
 from .result import Result
 from .signal import afc as _afc
 from .signal import steady_mask

@@ -20,9 +20,8 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
-import tomllib
 
-from .config import Config
+from .config import Config, tomllib
 from .materials import MODELS, energy_derivatives
 
 #: samples per element along ξ and η on the picture grid

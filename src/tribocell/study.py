@@ -56,9 +56,8 @@ from typing import Any
 
 import numpy as np
 import tomli_w
-import tomllib
 
-from .config import Config, ConfigError, apply_overrides, config_from_dict, flatten_keys
+from .config import Config, ConfigError, apply_overrides, config_from_dict, flatten_keys, tomllib
 
 STUDY_FILE = "study.toml"
 BASE_FILE = "base.toml"
