@@ -210,3 +210,18 @@ def test_a_run_resumed_with_the_closest_point_projection_goes_on_from_its_state(
     # the first resumed step starts from the saved state: no jump in the signal
     k = first.n_steps
     assert abs(resumed.steps["mfc"][k] - whole.steps["mfc"][k]) < 1e-3
+
+
+def test_a_run_resumed_with_another_slip_smoothing_goes_on_to_the_same_afc(tmp_path):
+    """``solver.slip_smoothing`` may change on resume: a run that cycles between stick and
+    slip can be retried with another δ. AFC does not depend on δ above round-off
+    (verification §3), so the resumed run ends on the AFC of a run with δ = 1e-3 throughout."""
+    path = tmp_path / CHECKPOINT_FILE
+    first = simulate(cell(GENTLE, **{"loading.passes": 0.5, "solver.slip_smoothing": 0.01}), checkpoint=path)
+    assert first.converged, first.status
+    ck = load_checkpoint(path)
+    resumed = simulate(ck.config.with_overrides({"solver.slip_smoothing": 0.0, "loading.passes": 1.25}), resume=ck)
+    assert resumed.converged, resumed.status
+    assert resumed.config.solver.slip_smoothing == 0.0
+    whole = simulate(cell(GENTLE))
+    assert summarize(resumed)["afc"] == pytest.approx(summarize(whole)["afc"], rel=1e-9)

@@ -42,6 +42,7 @@ RESUMABLE = (
     "solver.contact_solver", "solver.alternate_iterations", "solver.snapshot_every",
     "solver.penalty", "solver.penalty_tangent", "solver.penalty_gap",  # the augmented Lagrangian's solution does not depend on them
     "solver.projection",  # the saved state is projected anew (theory §5.9)
+    "solver.slip_smoothing",  # the rounding acts only within δ of the Coulomb limit (theory eq. 5.5b)
 )
 
 _BOOL_FIELDS = ("sliding", "regularized", "relaxed")
