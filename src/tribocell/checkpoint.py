@@ -117,9 +117,9 @@ class Checkpoint:
             lines = "\n".join(f"  {k}: {old.get(k)!r} in the checkpoint, {new.get(k)!r} now" for k in bad)
             raise ConfigError(
                 f"cannot resume from {str(self.path)!r}: the config differs in a key that defines the cell "
-                f"or its discretization:\n{lines}\nA resumed run may change only loading.passes, "
-                "loading.steps_per_pass, dynamics.* and the solver's tolerances, budgets, penalties "
-                "and contact_solver; start a new run for anything else.")
+                f"or its discretization:\n{lines}\nA resumed run may change only "
+                + ", ".join(k + "*" if k.endswith(".") else k for k in RESUMABLE)
+                + "; start a new run for anything else.")
         done = abs(self.slide) / cfg.cell.width
         if cfg.loading.passes < done - 1e-9:
             raise ConfigError(f"loading.passes: {cfg.loading.passes:g} is below the {done:.6g} passes the "
