@@ -27,6 +27,23 @@ def scripted(monkeypatch, longest):
     return tried
 
 
+def probed(monkeypatch, longest: float, base: float):
+    """Like :func:`scripted` with a fixed ``longest`` step; records (step / base, passed,
+    probe) of every tried step."""
+    tried = []
+
+    def advance(self, U, p, sliding, v_fixed=None, probe=False):
+        step = abs(U - self.U)
+        ok = step <= longest * (1 + 1e-9)
+        tried.append((round(step / base, 9), ok, probe))
+        if ok:
+            self.U = U
+        return SimpleNamespace(converged=ok, reason="" if ok else "scripted failure")
+
+    monkeypatch.setattr(Stepper, "advance", advance)
+    return tried
+
+
 @pytest.fixture
 def stepper():
     cfg = cell(GENTLE).resolve()
@@ -75,17 +92,7 @@ def test_a_grid_reset_is_a_probe(monkeypatch):
     cfg = cell(GENTLE).resolve()
     st = Stepper(Model(cfg, top="rigid"), cfg)
     base = st.base_step(cfg.loading.steps_per_pass)
-    tried = []
-
-    def advance(self, U, p, sliding, v_fixed=None, probe=False):
-        step = abs(U - self.U)
-        ok = step <= 0.5 * base * (1 + 1e-9)
-        tried.append((round(step / base, 9), ok, probe))
-        if ok:
-            self.U = U
-        return SimpleNamespace(converged=ok, reason="" if ok else "scripted failure")
-
-    monkeypatch.setattr(Stepper, "advance", advance)
+    tried = probed(monkeypatch, 0.5 * base, base)
     st.slide(32 * base, cfg.loading.steps_per_pass)
     assert st.U == pytest.approx(32 * base) and not st.dynamic
     assert [t for t in tried if t[1]] == [(0.5, True, False)] * 64  # the slide is unchanged
@@ -129,17 +136,7 @@ def test_a_probe_costs_one_solve_and_a_full_step_every_predictor(monkeypatch):
     assert not st.advance(st.U + base, st.p, True).converged
     assert calls.count("uzawa") >= 3 and calls[-1] == "semismooth"
     # in the slide: the failed doubling of the scripted stretch is a probe
-    tried = []
-
-    def advance(self, U, p, sliding, v_fixed=None, probe=False):
-        step = abs(U - self.U)
-        ok = step <= 0.25 * base * (1 + 1e-9)
-        tried.append((round(step / base, 9), ok, probe))
-        if ok:
-            self.U = U
-        return SimpleNamespace(converged=ok, reason="" if ok else "scripted failure")
-
-    monkeypatch.setattr(Stepper, "advance", advance)
+    tried = probed(monkeypatch, 0.25 * base, base)
     st.set_dynamic(1e-5)
     st.slide(4 * base, cfg.loading.steps_per_pass)
     assert tried[:2] == [(1.0, False, False), (0.5, False, False)]  # cut-backs: full steps
