@@ -168,7 +168,7 @@ def default_alpha(ks, workdir: Path, passes: float, mesh=(45, 81), figure: Path 
         ck = workdir / f"alpha_k{k}.npz"
         kept = load_checkpoint(ck) if ck.exists() else None
         done = kept is not None and kept.meta["status"] == "converged"
-        run_passes = max(passes, kept.slide / kept.config.cell.width) if done else passes
+        run_passes = max(passes, abs(kept.slide) / kept.config.cell.width) if done else passes
         cfg = Config().with_overrides({**DEFAULT_CELLS["unilateral"], "master.elements": list(mesh),
                                        "master.particle.alpha": alpha, "loading.passes": run_passes, **EXTRA})
         r = simulate(cfg, checkpoint=None if done else ck, resume=kept)
@@ -199,7 +199,9 @@ def default_alpha(ks, workdir: Path, passes: float, mesh=(45, 81), figure: Path 
               f"P2P {p.min():.6f} to {p.max():.6f} (spread {p.max() - p.min():.2e})")
         print("neighbouring phases: " + ", ".join(
             f"{ph[i]:.3f}→{ph[i + 1]:.3f}: ΔAFC {a[i + 1] - a[i]:+.1e}, ΔP2P {p[i + 1] - p[i]:+.1e}"
-            for i in range(len(rows) - 1)))
+            for i in range(len(rows) - 1))
+            # phase 1 is phase 0 again: the last position neighbours the first
+            + (f", {ph[-1]:.3f}→1 ≡ 0: ΔAFC {a[0] - a[-1]:+.1e}, ΔP2P {p[0] - p[-1]:+.1e}" if ph[0] == 0 else ""))
     print()
 
 
@@ -209,7 +211,7 @@ def _shift_rms(u0, f0, u, f, alpha: float, nh: int) -> tuple[float, float]:
     grid U = j/NH."""
     import numpy as np
 
-    w = (u >= 1.0 - 1e-9) & (u <= 2.0 + 1e-9)
+    w = (u >= 1.0 - 1e-9) & (u <= 2.0 + 1e-9) & (u + alpha / 2 <= u0.max() + 1e-9)  # where f0 was computed
     uw, d = u[w], f[w] - np.interp(u[w] + alpha / 2, u0, f0)
     timed = np.sqrt(np.trapezoid(d**2, uw) / (uw[-1] - uw[0]))
     frac = (uw * nh) % 1.0
