@@ -10,15 +10,18 @@ from tribocell.model import Model
 from tribocell.solver import MAX_PATIENCE, Stepper
 
 
-def scripted(monkeypatch, longest):
+def scripted(monkeypatch, longest, probes=None):
     """Replace the step's solve by one that passes every step up to ``longest(U)`` µm and
-    fails every longer one; returns the record of tried steps (length, passed)."""
+    fails every longer one; returns the record of tried steps (length, passed). The
+    ``probe`` flag of each tried step goes to ``probes``, where a list is given."""
     tried = []
 
     def advance(self, U, p, sliding, v_fixed=None, probe=False):
         step = abs(U - self.U)
         ok = step <= longest(self.U) * (1 + 1e-9)
         tried.append((step, ok))
+        if probes is not None:
+            probes.append(probe)
         if ok:
             self.U = U
         return SimpleNamespace(converged=ok, reason="" if ok else "scripted failure")
@@ -27,21 +30,9 @@ def scripted(monkeypatch, longest):
     return tried
 
 
-def probed(monkeypatch, longest: float, base: float):
-    """Like :func:`scripted` with a fixed ``longest`` step; records (step / base, passed,
-    probe) of every tried step."""
-    tried = []
-
-    def advance(self, U, p, sliding, v_fixed=None, probe=False):
-        step = abs(U - self.U)
-        ok = step <= longest * (1 + 1e-9)
-        tried.append((round(step / base, 9), ok, probe))
-        if ok:
-            self.U = U
-        return SimpleNamespace(converged=ok, reason="" if ok else "scripted failure")
-
-    monkeypatch.setattr(Stepper, "advance", advance)
-    return tried
+def in_bases(tried, probes, base):
+    """(length / base, passed, probe) of every tried step."""
+    return [(round(step / base, 9), ok, probe) for (step, ok), probe in zip(tried, probes, strict=True)]
 
 
 @pytest.fixture
@@ -92,8 +83,10 @@ def test_a_grid_reset_is_a_probe(monkeypatch):
     cfg = cell(GENTLE).resolve()
     st = Stepper(Model(cfg, top="rigid"), cfg)
     base = st.base_step(cfg.loading.steps_per_pass)
-    tried = probed(monkeypatch, 0.5 * base, base)
+    probes = []
+    record = scripted(monkeypatch, lambda U: 0.5 * base, probes)
     st.slide(32 * base, cfg.loading.steps_per_pass)
+    tried = in_bases(record, probes, base)
     assert st.U == pytest.approx(32 * base) and not st.dynamic
     assert [t for t in tried if t[1]] == [(0.5, True, False)] * 64  # the slide is unchanged
     failed = [t for t in tried if not t[1]]
@@ -136,9 +129,11 @@ def test_a_probe_costs_one_solve_and_a_full_step_every_predictor(monkeypatch):
     assert not st.advance(st.U + base, st.p, True).converged
     assert calls.count("uzawa") >= 3 and calls[-1] == "semismooth"
     # in the slide: the failed doubling of the scripted stretch is a probe
-    tried = probed(monkeypatch, 0.25 * base, base)
+    probes = []
+    record = scripted(monkeypatch, lambda U: 0.25 * base, probes)
     st.set_dynamic(1e-5)
     st.slide(4 * base, cfg.loading.steps_per_pass)
+    tried = in_bases(record, probes, base)
     assert tried[:2] == [(1.0, False, False), (0.5, False, False)]  # cut-backs: full steps
     doublings = [(s, ok, pr) for s, ok, pr in tried[2:] if s > 0.25]
     assert doublings and all(pr and not ok for s, ok, pr in doublings if s == 0.5)
