@@ -107,6 +107,17 @@ DEFAULT_CELLS = {"unilateral": {"master.particle.mr": 8.0},
 DEFAULT_MESHES = ([45, 54], [45, 81], [45, 108])
 
 
+def checkpointed(ck: Path, cfg_of):
+    """(result, wall s over all resumes) of the run kept in checkpoint ``ck``, resumed or
+    started there with ``cfg_of(finished)`` (``finished``: the checkpoint when its run is
+    complete, else None). A finished run is only read back: rewriting its checkpoint
+    would add the read to its wall time."""
+    kept = load_checkpoint(ck) if ck.exists() else None
+    finished = kept if kept is not None and kept.meta["status"] == "converged" else None
+    r = simulate(cfg_of(finished), checkpoint=None if finished else ck, resume=kept)
+    return r, (finished.meta["wall_seconds"] if finished else r.wall_seconds)
+
+
 def default_cell(kind: str, workdir: Path, meshes) -> None:
     """P2P and AFC of a composite default cell under master refinement across the period."""
     import numpy as np
@@ -121,16 +132,12 @@ def default_cell(kind: str, workdir: Path, meshes) -> None:
     for mesh in meshes:
         ck = workdir / f"{kind}_{mesh[0]}x{mesh[1]}.npz"
         cfg = Config().with_overrides({**DEFAULT_CELLS[kind], "master.elements": list(mesh), **EXTRA})
-        kept = load_checkpoint(ck) if ck.exists() else None
-        done = kept is not None and kept.meta["status"] == "converged"
-        # a finished run is only read back (rewriting it would add the read to its wall time)
-        r = simulate(cfg, checkpoint=None if done else ck, resume=kept)
+        r, wall = checkpointed(ck, lambda finished: cfg)
         s = summarize(r)
         u, mfc = np.asarray(r["slide"]), np.asarray(r["mfc"])
         # time averages over each pass (the steps are uneven), as the AFC
         means = [afc_of(u, mfc, r.sliding & (u >= k - 1e-9) & (u <= k + 1 + 1e-9)) for k in (1.0, 2.0)]
         afc, p2p = s["afc"], s["p2p"]
-        wall = kept.meta["wall_seconds"] if done else r.wall_seconds
         print(f"| {list(mesh)} | {master_dofs(mesh)} | {r.status[:60]} | {u.max():.4f} "
               f"| {r.n_steps} ({int(np.asarray(r['regularized']).sum())}) | {int(np.asarray(r['newton_iterations']).sum())} "
               f"| {fmt(afc)} | {fmt(p2p)} | {fmt(means[0])} / {fmt(means[1])} | {wall:.0f} |", flush=True)
@@ -165,18 +172,18 @@ def default_alpha(ks, workdir: Path, passes: float, mesh=(45, 81), figure: Path 
     rows, signals = [], {}
     for k in ks:
         alpha = k / 36
-        ck = workdir / f"alpha_k{k}.npz"
-        kept = load_checkpoint(ck) if ck.exists() else None
-        done = kept is not None and kept.meta["status"] == "converged"
-        run_passes = max(passes, abs(kept.slide) / kept.config.cell.width) if done else passes
-        cfg = Config().with_overrides({**DEFAULT_CELLS["unilateral"], "master.elements": list(mesh),
-                                       "master.particle.alpha": alpha, "loading.passes": run_passes, **EXTRA})
-        r = simulate(cfg, checkpoint=None if done else ck, resume=kept)
+
+        def cfg_of(finished):  # a finished run is read back with the passes it slid
+            slid = abs(finished.slide) / finished.config.cell.width if finished else 0.0
+            return Config().with_overrides({**DEFAULT_CELLS["unilateral"], "master.elements": list(mesh),
+                                            "master.particle.alpha": alpha, "loading.passes": max(passes, slid),
+                                            **EXTRA})
+
+        r, wall = checkpointed(workdir / f"alpha_k{k}.npz", cfg_of)
         u, t, mfc = np.asarray(r["slide"]), r.steps["t_over_T"], np.asarray(r["mfc"])
         w = r.sliding & (u >= 1.0 - 1e-9) & (u <= 2.0 + 1e-9)
         ok = r.converged or u.max() >= 2.0 - 1e-9
         a, p = (afc_of(t, mfc, w), p2p_of(mfc, w, t)) if ok else (float("nan"), float("nan"))
-        wall = kept.meta["wall_seconds"] if done else r.wall_seconds
         phase = (nh * alpha / 2) % 1.0
         print(f"| {k} | {alpha:.5f} | {phase:.3f} | {r.status[:60]} "
               f"| {r.n_steps} ({int(np.asarray(r['regularized']).sum())}) "
