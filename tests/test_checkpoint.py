@@ -164,16 +164,28 @@ def test_sigterm_stops_a_cli_run_with_its_steps_and_checkpoint_written(tmp_path)
     assert read_result(out).sizes["step"] == summary["n_steps"] == load_checkpoint(out).n_steps
 
 
-def test_the_progress_bar_shows_the_step_while_it_is_cut_back(capsys):
+def test_the_progress_bar_shows_the_step_while_it_is_cut_back(capsys, monkeypatch):
     """A hard slide can stay at one U for a long time while its step is cut back; the
     bar then still refreshes after each failed step and says how small the step is."""
+    import tqdm.auto
+
+    class Unthrottled(tqdm.auto.tqdm):
+        # tqdm prints an update only 0.1 s after the last print, so on a fast machine
+        # the count of lines would depend on the speed; with no throttle every update
+        # prints once, and a failed step adds a line only if the bar refreshes on it
+        def __init__(self, *args, **kwargs):
+            super().__init__(*args, mininterval=0, miniters=0, **kwargs)
+
+    monkeypatch.setattr(tqdm.auto, "tqdm", Unthrottled)
     r = simulate(cell(GENTLE, **HARD), progress=True)
     assert r.converged
     lines = capsys.readouterr().err.replace("\r", "\n").splitlines()
     steps = [float(ln.split("step ")[1].split(" base")[0]) for ln in lines if " base, quasi-static" in ln]
     du = np.diff(r.steps["slide"][r.sliding])
     assert min(steps) == pytest.approx(du.min() / du.max(), rel=0.05)  # the deepest cut-back shows
-    assert len(steps) > int(r.sliding.sum())  # refreshed after failed steps as well as on progress
+    # one line per converged sliding step and one as the bar closes; more only if the
+    # bar also refreshed after the failed steps (without that refresh: exactly these)
+    assert len(steps) > int(r.sliding.sum()) + 1
 
 
 def test_a_run_resumed_with_the_closest_point_projection_goes_on_from_its_state(tmp_path):
