@@ -237,3 +237,27 @@ def test_a_run_resumed_with_another_slip_smoothing_goes_on_to_the_same_afc(tmp_p
     assert resumed.config.solver.slip_smoothing == 0.0
     whole = simulate(cell(GENTLE))
     assert summarize(resumed)["afc"] == pytest.approx(summarize(whole)["afc"], rel=1e-9)
+
+
+def test_a_run_held_by_its_error_control_resumes_as_it_would_have_gone_on(tmp_path, monkeypatch):
+    """Whether a dynamic step may double is decided by the local error of the step just
+    converged (``dynamics.error_tol``, theory §7.8), not by state a checkpoint would
+    have to keep: a run stopped where that error holds the step back goes on with the
+    same steps."""
+    cfg = cell(GENTLE, **{"dynamics.density": 1e-3, "dynamics.error_tol": 1e-2, "loading.passes": 0.25})
+    ref = simulate(cfg)
+    assert ref.converged and ref.timings["n_time_rejected"] > 0
+
+    def held(st):  # the step is short, the streak would let it double, the error does not
+        L = st.loop
+        return (L is not None and st.dynamic and L.dU < L.base and L.streak >= L.patience
+                and st.time_error is not None and 8 * st.time_error > 1e-2)
+
+    path = tmp_path / CHECKPOINT_FILE
+    interrupt_at(monkeypatch, held)
+    stopped = simulate(cfg, checkpoint=path)
+    monkeypatch.undo()
+    assert stopped.status.startswith("interrupted") and stopped.n_steps < ref.n_steps
+    resumed = simulate(resume=path)
+    assert resumed.converged
+    assert_same_run(resumed.steps, ref)

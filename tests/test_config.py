@@ -94,6 +94,7 @@ def test_particle_radius_fixed_when_cell_changes_unless_vf_given():
         ("solver.max_correction=-0.5", "solver.max_correction", "greater than or equal to 0"),
         ("solver.damping=-1", "solver.damping", "greater than or equal to 0"),
         ("dynamics.density=0", "dynamics.density", "greater than 0"),
+        ("dynamics.error_tol=2", "dynamics.error_tol", "less than or equal to 1"),
         ("cell.width=nan", "cell.width", "finite"),
         ("cell.foo=1", "cell.foo", "unknown config key"),
         ("master.particle.colour=1", "master.particle.colour", "unknown config key"),

@@ -141,3 +141,61 @@ def test_a_damped_step_from_rest_does_not_gain_energy(c, omega_dt):
     q = _oscillator(omega_dt, 20, damping=c)
     assert q[1] <= 1.0
     assert np.max(np.abs(q)) <= 1.0 + 1e-12
+
+
+def _one_step_from_exact(dt, t0=0.3):
+    """One Newmark step of q'' + q = 0 from the exact state of q = cos t at t0: the
+    step's q, its Zienkiewicz–Xie estimate (Inertia.local_error) and its true error."""
+    one = np.array([0]), np.array([0, 1])
+    q, v, a = np.array([np.cos(t0)]), np.array([-np.sin(t0)]), np.array([-np.cos(t0)])
+    inert = Inertia(np.array([1.0]), *one, dt, q, v, a)
+    ev = _Ev(1.0, q)
+    inert.add(ev, q)
+    q_new = q - ev.R / ev.K.toarray()[0]
+    return q_new[0], inert.local_error(q_new)[0], q_new[0] - np.cos(t0 + dt)
+
+
+def test_the_local_error_estimate_matches_the_true_error_of_one_step():
+    # eq. 7.6c: (β − 1/6) dt² (a_{n+1} − a_n) against the error of one step from the
+    # exact state of an oscillator in closed form; both are O(dt³), with the same lead
+    rows = [_one_step_from_exact(dt) for dt in (0.04, 0.02, 0.01)]
+    for _, est, err in rows:
+        assert est == pytest.approx(err, rel=0.05)
+    errs = [abs(err) for _, _, err in rows]
+    assert errs[0] / errs[1] == pytest.approx(8.0, rel=0.1)  # third order
+    assert errs[1] / errs[2] == pytest.approx(8.0, rel=0.05)
+
+
+def test_error_control_cuts_the_dynamic_steps_to_the_tolerance(monkeypatch):
+    """``dynamics.error_tol`` (theory §7.8, eq. 7.6c): the master starts sliding from rest,
+    which at ρ = 10⁻³ kg/m³ is a transient that base steps do not resolve (local errors
+    up to 0.7 element sizes). With the control every kept dynamic step is within the
+    tolerance, and steps above it were cut back; without it nothing is estimated."""
+    from conftest import GENTLE, cell
+
+    from tribocell.simulate import simulate
+    from tribocell.solver import Stepper
+
+    kept = []
+    commit = Stepper._commit
+
+    def recording(self, out, cs, U, p, sliding, relaxed=False):
+        if self.dynamic and sliding:
+            kept.append(self.time_error)
+        return commit(self, out, cs, U, p, sliding, relaxed)
+
+    monkeypatch.setattr(Stepper, "_commit", recording)
+
+    def run(**over):
+        kept.clear()
+        r = simulate(cell(GENTLE, dynamics__density=1e-3, loading__passes=0.25, **over))
+        assert r.converged, r.status
+        return r, list(kept)
+
+    free, free_errors = run()
+    held, held_errors = run(dynamics__error_tol=1e-2)
+    assert free_errors and all(e is None for e in free_errors)
+    assert max(held_errors) <= 1e-2 and held.timings["n_time_rejected"] > 0
+    assert held.n_steps > 3 * free.n_steps  # 73 against 13
+    # the control leaves the steady state alone: the last step's MFC agrees to 1e-6
+    assert held["mfc"][-1] == pytest.approx(free["mfc"][-1], abs=1e-6)

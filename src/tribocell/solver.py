@@ -116,6 +116,12 @@ class Inertia:
     def velocity(self, a):
         return self.v_n + self.dt * ((1.0 - self.gamma) * self.a_n + self.gamma * a)
 
+    def local_error(self, q) -> np.ndarray:
+        """Zienkiewicz–Xie estimate of the step's local displacement error (eq. 7.6c),
+        (β − 1/6) dt² (a(q) − a_n): the leading term of the error of one step from an
+        exact state, (β − 1/6) dt³ da/dt."""
+        return (self.beta - 1.0 / 6.0) * self.dt * self.dt * (self.accel(q) - self.a_n)
+
     def __post_init__(self):
         self._M = _pattern_matrix(self.mass, self.indices, self.indptr)
 
@@ -609,6 +615,9 @@ class Stepper:
         self.v = np.zeros(model.n)  # dq/dt, µm/µs
         self.a = np.zeros(model.n)
         self._inertia = None
+        #: local error of the last converged dynamic step / the smallest element (eq. 7.6c),
+        #: None where it was not estimated (quasi-static, or dynamics.error_tol off)
+        self.time_error: float | None = None
         self._damping = 0.0  # c of eq. 7.6b, 1/µs
         self.fallbacks = 0  # how often the quasi-static slide fell back to inertia
         self._ssn = None
@@ -842,6 +851,9 @@ class Stepper:
                     # the transported predictor is near the solution: its corrections are limited
                     self.newton.max_correction = lim if kind == "transported" and lim > 0 else None
                     out, cs = self._attempt(q_pred, U, p, v_fixed is not None, mult, solver, budget)
+                    if out.converged and (late := self._time_error_exceeded(out.q)):
+                        # every predictor converges to this state: the step is too long
+                        return StepOutcome(out.q, out.ev, out.iterations, False, late, out.residuals)
                     if out.converged:
                         q_old = self.q
                         self._commit(out, cs, U, p, sliding)
@@ -861,6 +873,28 @@ class Stepper:
             self.newton.damping = None
             self._inertia = None
         return out
+
+    def _time_error_exceeded(self, q) -> str:
+        """The reason a converged dynamic step to ``q`` is rejected by its local error
+        (``dynamics.error_tol``, eq. 7.6c), or "" where it is kept; the relative error is
+        kept in ``time_error`` for the step control."""
+        tol = self.cfg.dynamics.error_tol
+        if self._inertia is None or tol is None:
+            self.time_error = None
+            return ""
+        self.time_error = float(np.max(np.abs(self._inertia.local_error(q)))) / self._h_min
+        if self.time_error <= tol:
+            return ""
+        t = self.newton.timings
+        t["n_time_rejected"] = t.get("n_time_rejected", 0) + 1
+        return (f"local error of the dynamic step {self.time_error:.2g} × the smallest element "
+                f"> dynamics.error_tol = {tol:g}")
+
+    def _may_grow(self) -> bool:
+        """May the step double: not in a dynamic step whose local error, ×8 for a doubled
+        step (it is O(dt³)), would exceed ``dynamics.error_tol``."""
+        tol = self.cfg.dynamics.error_tol
+        return not self.dynamic or tol is None or self.time_error is None or 8.0 * self.time_error <= tol
 
     def relax(self, U, p, max_pseudo: int = 200) -> bool:
         """Pass a snap at the fixed slide ``U`` by pseudo-transient continuation (theory §7.11).
@@ -1068,7 +1102,7 @@ class Stepper:
                 if step >= base * (1 - 1e-9):  # back at the base step: the hard stretch is over
                     L.patience = 2
                 L.streak += 1
-                if L.streak >= L.patience and L.dU < base:
+                if L.streak >= L.patience and L.dU < base and self._may_grow():
                     L.dU = min(2 * L.dU, base)
                     L.streak, L.grown = 0, True
                 if not self.dynamic and L.dU < base and to_grid - step < 1e-9 * base:
@@ -1080,6 +1114,10 @@ class Stepper:
                     L.release_at = None
                     L.recent.clear()
                     L.patience, L.grown = 2, False
+                if not self._may_grow():
+                    # a step kept short by its local error (dynamics.error_tol) resolves
+                    # the motion; it is no sign of a crawl
+                    continue
                 L.recent.append(self.U)
                 if len(L.recent) > self._crawl_window:
                     L.recent.pop(0)
