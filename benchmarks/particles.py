@@ -6,6 +6,8 @@ bilateral + particle cell (issue 3). Prints markdown tables (docs/verification.m
     python benchmarks/particles.py --alpha-scan --steps-per-pass 8   # smoothness in α
     python benchmarks/particles.py --default-cell unilateral --workdir runs/bench_particles
     python benchmarks/particles.py --default-alpha 0 1 2 3 4 5 6 7 --workdir runs/bench_alpha
+    python benchmarks/particles.py --default-alpha 5 6 7 --passes 3 --over-pass 3 \
+        --set dynamics.error_tol=1e-2 --workdir DIR      # DIR: copies of 2-pass checkpoints
 
 The first three on the gentle 10 µm × 6 µm cell (SPEC §3 variant), particle MR = 8,
 VF = 0.25 (r = 2.185 µm), centred in the master (d = 2.7 µm, y = 3 µm above the mean
@@ -150,7 +152,8 @@ def default_cell(kind: str, workdir: Path, meshes) -> None:
     print()
 
 
-def default_alpha(ks, workdir: Path, passes: float, mesh=(45, 81), figure: Path | None = None) -> None:
+def default_alpha(ks, workdir: Path, passes: float, mesh=(45, 81), figure: Path | None = None,
+                  over: int = 2) -> None:
     """AFC and P2P of the unilateral composite default cell at α = k/36 on the default mesh.
 
     A particle moved by Δα only shifts the steady signal in time (docs/studies.md), so AFC and
@@ -158,15 +161,16 @@ def default_alpha(ks, workdir: Path, passes: float, mesh=(45, 81), figure: Path 
     master's elements: the phase NH·α/2 mod 1, in elements. On NH = 81, α = k/36 has
     phase k/8 mod 1, so k = 0..7 sample one element at 1/8 and every other position of
     the 1/36 grid on [−1, 1] repeats one of them. Each k keeps a checkpoint
-    ``alpha_k{k}.npz`` in ``workdir`` and is resumed; the values are over U ∈ [1, 2] µm
-    (the second pass), so runs of 2 and of 3 passes compare.
+    ``alpha_k{k}.npz`` in ``workdir`` and is resumed; the values are over pass ``over``,
+    U ∈ [over − 1, over] µm (default the second pass, so runs of 2 and of 3 passes
+    compare; a later pass, to compare a run extended with other dynamic settings).
     """
     import numpy as np
 
     workdir.mkdir(parents=True, exist_ok=True)
     nh = mesh[1]
     print(f"### unilateral composite default cell (MR 8, VF 0.25, d = 0), master {list(mesh)}, "
-          f"α = k/36; AFC and P2P over the second pass\n")
+          f"α = k/36; AFC and P2P over pass {over}\n")
     print("| k | α | phase (elements) | status | steps (regularized) | Newton its | AFC | P2P | wall (s) |")
     print("|---|---|---|---|---|---|---|---|---|")
     rows, signals = [], {}
@@ -181,8 +185,8 @@ def default_alpha(ks, workdir: Path, passes: float, mesh=(45, 81), figure: Path 
 
         r, wall = checkpointed(workdir / f"alpha_k{k}.npz", cfg_of)
         u, t, mfc = np.asarray(r["slide"]), r.steps["t_over_T"], np.asarray(r["mfc"])
-        w = r.sliding & (u >= 1.0 - 1e-9) & (u <= 2.0 + 1e-9)
-        ok = r.converged or u.max() >= 2.0 - 1e-9
+        w = r.sliding & (u >= over - 1.0 - 1e-9) & (u <= over + 1e-9)
+        ok = r.converged or u.max() >= over - 1e-9
         a, p = (afc_of(t, mfc, w), p2p_of(mfc, w, t)) if ok else (float("nan"), float("nan"))
         phase = (nh * alpha / 2) % 1.0
         print(f"| {k} | {alpha:.5f} | {phase:.3f} | {r.status[:60]} "
@@ -192,13 +196,13 @@ def default_alpha(ks, workdir: Path, passes: float, mesh=(45, 81), figure: Path 
             rows.append((phase, a, p))
             signals[k] = (u[r.sliding], mfc[r.sliding])
     if 0 in signals and len(signals) > 1:
-        # the signal at α against the α = 0 one advanced by αT/2 (docs/studies.md), over pass 2
+        # the signal at α against the α = 0 one advanced by αT/2 (docs/studies.md)
         u0, f0 = signals[0]
-        print("\nf_k(U) − f_0(U + α/2) over pass 2, RMS in time / on the grid of base steps: " + ", ".join(
-            "k = {}: {:.1e} / {:.1e}".format(k, *_shift_rms(u0, f0, *signals[k], k / 36, nh))
+        print(f"\nf_k(U) − f_0(U + α/2) over pass {over}, RMS in time / on the grid of base steps: " + ", ".join(
+            "k = {}: {:.1e} / {:.1e}".format(k, *_shift_rms(u0, f0, *signals[k], k / 36, nh, over))
             for k in sorted(signals) if k))
     if figure is not None:
-        _alpha_figure(figure, signals, rows, mesh)
+        _alpha_figure(figure, signals, rows, mesh, over)
     if len(rows) > 1:
         rows.sort()
         ph, a, p = (np.array(v) for v in zip(*rows))
@@ -212,13 +216,13 @@ def default_alpha(ks, workdir: Path, passes: float, mesh=(45, 81), figure: Path 
     print()
 
 
-def _shift_rms(u0, f0, u, f, alpha: float, nh: int) -> tuple[float, float]:
-    """f(U) − f0(U + α/2) over pass 2 (W = 1 µm: U in passes), f0 interpolated: its RMS
+def _shift_rms(u0, f0, u, f, alpha: float, nh: int, over: int = 2) -> tuple[float, float]:
+    """f(U) − f0(U + α/2) over pass ``over`` (W = 1 µm: U in passes), f0 interpolated: its RMS
     in time (the snaps' dense steps weigh by their length) and its RMS on the base-step
     grid U = j/NH."""
     import numpy as np
 
-    w = (u >= 1.0 - 1e-9) & (u <= 2.0 + 1e-9) & (u + alpha / 2 <= u0.max() + 1e-9)  # where f0 was computed
+    w = (u >= over - 1.0 - 1e-9) & (u <= over + 1e-9) & (u + alpha / 2 <= u0.max() + 1e-9)  # where f0 was computed
     uw, d = u[w], f[w] - np.interp(u[w] + alpha / 2, u0, f0)
     timed = np.sqrt(np.trapezoid(d**2, uw) / (uw[-1] - uw[0]))
     frac = (uw * nh) % 1.0
@@ -226,8 +230,8 @@ def _shift_rms(u0, f0, u, f, alpha: float, nh: int) -> tuple[float, float]:
     return float(timed), float(np.sqrt(np.mean(d[grid] ** 2)))
 
 
-def _alpha_figure(path: Path, signals: dict, rows: list, mesh) -> None:
-    """Pass 2 of each signal moved back by α/2, and AFC and P2P over the phase."""
+def _alpha_figure(path: Path, signals: dict, rows: list, mesh, over: int = 2) -> None:
+    """Pass ``over`` of each signal moved back by α/2, and AFC and P2P over the phase."""
     import numpy as np
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
@@ -237,9 +241,9 @@ def _alpha_figure(path: Path, signals: dict, rows: list, mesh) -> None:
     ax, bx = fig.subplots(1, 2, width_ratios=[2, 1])
     for k in sorted(signals):
         u, f = signals[k]
-        w = (u >= 1.0 - 1e-9) & (u <= 2.0 + 1e-9)
-        ax.plot(u[w] + k / 72 - 1.0, f[w], lw=1, label=f"α = {k}/36")
-    ax.set(xlabel="U/W − 1 + α/2 (pass 2, moved by the particle's shift)", ylabel="MFC",
+        w = (u >= over - 1.0 - 1e-9) & (u <= over + 1e-9)
+        ax.plot(u[w] + k / 72 - (over - 1.0), f[w], lw=1, label=f"α = {k}/36")
+    ax.set(xlabel=f"U/W − {over - 1} + α/2 (pass {over}, moved by the particle's shift)", ylabel="MFC",
            title=f"unilateral composite default cell, master {list(mesh)}")
     ax.legend(fontsize=7, ncol=2)
     ph, a, p = (np.array(v) for v in zip(*sorted(rows))) if rows else ([], [], [])
@@ -263,6 +267,8 @@ def main(argv=None) -> int:
                     help="only the unilateral composite default cell at α = K/36 on the default mesh")
     ap.add_argument("--passes", type=float, default=2.0, help="--default-alpha passes (default 2)")
     ap.add_argument("--figure", type=Path, default=None, help="--default-alpha: write this PNG")
+    ap.add_argument("--over-pass", type=int, default=2, metavar="N",
+                    help="--default-alpha: AFC and P2P over pass N, U ∈ [N − 1, N] µm (default 2)")
     ap.add_argument("--workdir", type=Path, default=Path("runs/bench_particles"),
                     help="checkpoints of --default-cell, resumed when present")
     ap.add_argument("--mesh", action="append", default=None, metavar="NV,NH",
@@ -280,7 +286,9 @@ def main(argv=None) -> int:
         default_cell(args.default_cell, args.workdir, meshes)
         return 0
     if args.default_alpha:
-        default_alpha(args.default_alpha, args.workdir, args.passes, figure=args.figure)
+        if not 1 <= args.over_pass <= args.passes:
+            ap.error(f"--over-pass {args.over_pass}: must be a pass the runs slide, 1 to --passes ({args.passes:g})")
+        default_alpha(args.default_alpha, args.workdir, args.passes, figure=args.figure, over=args.over_pass)
         return 0
     if args.alpha_scan:
         alpha_scan(args.steps_per_pass, args.n_alpha)
