@@ -244,14 +244,14 @@ def test_a_run_held_by_its_error_control_resumes_as_it_would_have_gone_on(tmp_pa
     converged (``dynamics.error_tol``, theory §7.8), not by state a checkpoint would
     have to keep: a run stopped where that error holds the step back goes on with the
     same steps."""
-    cfg = cell(GENTLE, **{"dynamics.density": 1e-3, "dynamics.error_tol": 1e-2, "loading.passes": 0.25})
+    cfg = cell(GENTLE, **{"dynamics.density": 1e3, "dynamics.error_tol": 1e-3, "loading.passes": 0.25})
     ref = simulate(cfg)
     assert ref.converged and ref.timings["n_time_rejected"] > 0
 
     def held(st):  # the step is short, the streak would let it double, the error does not
         L = st.loop
         return (L is not None and st.dynamic and L.dU < L.base and L.streak >= L.patience
-                and st.time_error is not None and 8 * st.time_error > 1e-2)
+                and st.time_error is not None and 8 * st.time_error > 1e-3)
 
     path = tmp_path / CHECKPOINT_FILE
     interrupt_at(monkeypatch, held)

@@ -166,11 +166,13 @@ def test_the_local_error_estimate_matches_the_true_error_of_one_step():
     assert errs[1] / errs[2] == pytest.approx(8.0, rel=0.05)
 
 
-def test_error_control_cuts_the_dynamic_steps_to_the_tolerance(monkeypatch):
-    """``dynamics.error_tol`` (theory §7.8, eq. 7.6c): the master starts sliding from rest,
-    which at ρ = 10⁻³ kg/m³ is a transient that base steps do not resolve (local errors
-    up to 0.7 element sizes). With the control every kept dynamic step is within the
-    tolerance, and steps above it were cut back; without it nothing is estimated."""
+def test_error_control_holds_the_steps_to_the_tolerance_and_converges(monkeypatch):
+    """``dynamics.error_tol`` (theory §7.8, eq. 7.6d) at the physical density of rubber,
+    1000 kg/m³, undamped (so that the model does not depend on the step): the master
+    starts sliding from rest and rings, which base steps do not resolve. With the control
+    every kept dynamic step is within the tolerance, steps above it were cut back, and
+    the MFC on the base-step grid comes 10× closer to that of a tighter tolerance
+    (measured: 0.197 → 0.011 at tolerance 10⁻³, against 10⁻⁴)."""
     from conftest import GENTLE, cell
 
     from tribocell.simulate import simulate
@@ -185,17 +187,21 @@ def test_error_control_cuts_the_dynamic_steps_to_the_tolerance(monkeypatch):
         return commit(self, out, cs, U, p, sliding, relaxed)
 
     monkeypatch.setattr(Stepper, "_commit", recording)
+    base = GENTLE["cell.width"] / GENTLE["loading.steps_per_pass"]
 
     def run(**over):
         kept.clear()
-        r = simulate(cell(GENTLE, dynamics__density=1e-3, loading__passes=0.25, **over))
+        r = simulate(cell(GENTLE, dynamics__density=1e3, dynamics__damping=0.0, loading__passes=0.5, **over))
         assert r.converged, r.status
-        return r, list(kept)
+        U, f = np.asarray(r["slide"]), np.asarray(r["mfc"])
+        on_grid = r.sliding & (np.abs(U / base - np.round(U / base)) < 1e-9) & (U > 0)
+        return r, list(kept), f[on_grid]
 
-    free, free_errors = run()
-    held, held_errors = run(dynamics__error_tol=1e-2)
-    assert free_errors and all(e is None for e in free_errors)
-    assert max(held_errors) <= 1e-2 and held.timings["n_time_rejected"] > 0
-    assert held.n_steps > 3 * free.n_steps  # 73 against 13
-    # the control leaves the steady state alone: the last step's MFC agrees to 1e-6
-    assert held["mfc"][-1] == pytest.approx(free["mfc"][-1], abs=1e-6)
+    free, free_errors, f_free = run()
+    held, held_errors, f_held = run(dynamics__error_tol=1e-3)
+    _, _, f_ref = run(dynamics__error_tol=1e-4)
+    assert free_errors and all(e is None for e in free_errors)  # not estimated when off
+    assert max(held_errors) <= 1e-3 and held.timings["n_time_rejected"] > 0
+    assert held.n_steps > 3 * free.n_steps
+    assert len(f_free) == len(f_held) == len(f_ref) == 4
+    assert np.max(np.abs(f_held - f_ref)) < 0.1 * np.max(np.abs(f_free - f_ref))

@@ -204,10 +204,10 @@ class Dynamics(_Model):
     #: the shortest dynamic sliding step, a fraction of the base step (a snap's steps must
     #: resolve its growth time, far below the quasi-static ``solver.min_step``)
     min_step: Annotated[float, Field(gt=0, lt=1)] = 1e-6
-    #: the largest local error of a dynamic step's displacement (Zienkiewicz–Xie estimate,
-    #: theory §7.8, eq. 7.6c), a fraction of the master's smallest element size: a step
-    #: above it is cut back, and a step grows only while a doubled one would stay below
-    #: it; None: off (the step follows Newton's convergence alone)
+    #: the largest local error of a dynamic step's displacement (the Zienkiewicz–Xie
+    #: estimate through the step's tangent, theory §7.8, eq. 7.6d), a fraction of the
+    #: master's smallest element size: a step above it is cut back, and a step grows only
+    #: while a doubled one would stay below it; None: off (Newton's convergence alone)
     error_tol: Annotated[float, Field(gt=0, le=1)] | None = None
 
 

@@ -615,7 +615,7 @@ class Stepper:
         self.v = np.zeros(model.n)  # dq/dt, µm/µs
         self.a = np.zeros(model.n)
         self._inertia = None
-        #: local error of the last converged dynamic step / the smallest element (eq. 7.6c),
+        #: local error of the last converged dynamic step / the smallest element (eq. 7.6d),
         #: None where it was not estimated (quasi-static, or dynamics.error_tol off)
         self.time_error: float | None = None
         self._damping = 0.0  # c of eq. 7.6b, 1/µs
@@ -851,7 +851,7 @@ class Stepper:
                     # the transported predictor is near the solution: its corrections are limited
                     self.newton.max_correction = lim if kind == "transported" and lim > 0 else None
                     out, cs = self._attempt(q_pred, U, p, v_fixed is not None, mult, solver, budget)
-                    if out.converged and (late := self._time_error_exceeded(out.q)):
+                    if out.converged and (late := self._time_error_exceeded(out)):
                         # every predictor converges to this state: the step is too long
                         return StepOutcome(out.q, out.ev, out.iterations, False, late, out.residuals)
                     if out.converged:
@@ -874,15 +874,21 @@ class Stepper:
             self._inertia = None
         return out
 
-    def _time_error_exceeded(self, q) -> str:
-        """The reason a converged dynamic step to ``q`` is rejected by its local error
-        (``dynamics.error_tol``, eq. 7.6c), or "" where it is kept; the relative error is
+    def _time_error_exceeded(self, out: StepOutcome) -> str:
+        """The reason a converged dynamic step is rejected by its local error
+        (``dynamics.error_tol``, eq. 7.6d), or "" where it is kept; the relative error is
         kept in ``time_error`` for the step control."""
         tol = self.cfg.dynamics.error_tol
-        if self._inertia is None or tol is None:
+        I = self._inertia
+        if I is None or tol is None:
             self.time_error = None
             return ""
-        self.time_error = float(np.max(np.abs(self._inertia.local_error(q)))) / self._h_min
+        # the truncation error of the Newmark acceleration, e/(β dt²), is a force error
+        # M e/(β dt²) in the step's equation; the displacement it moves, by the diagonal of
+        # the step's tangent K + M/(β dt²): nearly e where inertia dominates the step,
+        # far less where the stiffness does (a slide with negligible inertia)
+        force = I._M @ I.local_error(out.q) / (I.beta * I.dt * I.dt)
+        self.time_error = float(np.max(np.abs(force / out.ev.K.diagonal()))) / self._h_min
         if self.time_error <= tol:
             return ""
         t = self.newton.timings
