@@ -137,3 +137,36 @@ def test_a_probe_costs_one_solve_and_a_full_step_every_predictor(monkeypatch):
     assert tried[:2] == [(1.0, False, False), (0.5, False, False)]  # cut-backs: full steps
     doublings = [(s, ok, pr) for s, ok, pr in tried[2:] if s > 0.25]
     assert doublings and all(pr and not ok for s, ok, pr in doublings if s == 0.5)
+
+
+def test_steps_held_short_by_the_error_control_are_no_crawl(monkeypatch):
+    """With ``dynamics.error_tol`` a dynamic step doubles only while its local error, ×8,
+    stays below the tolerance (theory §7.8); such steps resolve the motion, so a slide
+    that needs a thousand of them per base step is no crawl (400 dynamic steps that
+    advance less than one base step would otherwise stop it)."""
+    tol = 1e-3
+    cfg = cell(GENTLE, **{"dynamics.error_tol": tol}).resolve()
+    st = Stepper(Model(cfg, top="rigid"), cfg)
+    st.set_dynamic(1e-5)
+    base = st.base_step(cfg.loading.steps_per_pass)
+    s_star = base / 1024  # the step whose local error is the tolerance (η ∝ step³)
+    tried = []
+
+    def advance(self, U, p, sliding, v_fixed=None, probe=False):
+        step = abs(U - self.U)
+        self.time_error = tol * (step / s_star) ** 3
+        ok = self.time_error <= tol * (1 + 1e-9)
+        tried.append((step, ok))
+        if ok:
+            self.U = U
+        return SimpleNamespace(converged=ok, reason="" if ok else "local error")
+
+    monkeypatch.setattr(Stepper, "advance", advance)
+    st.slide(base, cfg.loading.steps_per_pass)
+    assert st.U == pytest.approx(base)
+    passed = [s for s, ok in tried if ok]
+    assert max(passed) <= s_star * (1 + 1e-9)
+    # cut back from the base step to s*, then held there: a doubling to 2 s* is never
+    # tried, since 8 η(s*) > tol; the 1024 steps are far more than the crawl window
+    assert all(s == pytest.approx(s_star) for s in passed)
+    assert len(passed) == 1024 > st.crawl_steps_dynamic
