@@ -253,6 +253,11 @@ class Solver(_Model):
     #: "auto": iterations of a semi-smooth attempt after Uzawa's have failed (theory §7.9);
     #: short, so that a marginal attempt is not decided at round-off
     alternate_iterations: Count = 8
+    #: γ_r ≥ 0: a strain-gradient energy ½ k_r |∇∇u|², k_r = γ_r G_m h² (h: the master's
+    #: smallest element), in the phase of particles softer than the matrix, weighted by
+    #: 1 − MR (theory §10.2), so that a near-void particle can close like a third medium
+    #: instead of folding its elements; 0 (default): off
+    gradient_regularization: Annotated[float, Field(ge=0, le=1)] = 0.0
 
 
 class Config(_Model):

@@ -49,6 +49,18 @@ class BodyMap:
         jac[..., 1, 1] = dy_deta
         return X, jac
 
+    def second_derivatives(self, xi, eta):
+        """∂²(X, Y)/∂(ξ, η)², shape (..., 2, 3): for X and Y, the ξξ, ξη and ηη derivatives."""
+        xi, eta = np.broadcast_arrays(np.asarray(xi, float), np.asarray(eta, float))
+        x = self.width * xi
+        dh, d2h = self.profile(x, 1) * self.width, self.profile(x, 2) * self.width**2
+        out = np.zeros(xi.shape + (2, 3))  # X = W ξ is affine
+        if self.contact_at_top:
+            out[..., 1, 0], out[..., 1, 1] = d2h * eta, dh
+        else:
+            out[..., 1, 0], out[..., 1, 1] = d2h * (1 - eta), -dh
+        return out
+
     def surface(self, xi, nu: int = 0):
         """Contact surface point (nu = 0) or its ξ-derivatives, shape (..., 2)."""
         xi = np.asarray(xi, float)
@@ -79,6 +91,9 @@ class BodyMesh:
     N: np.ndarray  # (n_el, n_q, n_loc)
     wdet: np.ndarray  # (n_el, n_q) quadrature weight × det J (µm²)
     Xq: np.ndarray  # (n_el, n_q, 2) reference position of the quadrature points
+    #: (n_el, n_q, n_loc, 3) second derivatives ∂²N/∂X², ∂²N/∂X∂Y, ∂²N/∂Y² (only where
+    #: asked for: the strain-gradient regularization of theory §10.2)
+    d2NdX2: np.ndarray | None = None
 
     @property
     def n_xi(self) -> int:
@@ -107,8 +122,10 @@ class BodyMesh:
         return self.row(0 if self.map.contact_at_top else -1)
 
 
-def build_mesh(bmap: BodyMap, elements: tuple[int, int], degree: int, n_gauss: int) -> BodyMesh:
-    """Tensor-product B-spline space and Gauss rule on a body (elements = [vertical, horizontal])."""
+def build_mesh(bmap: BodyMap, elements: tuple[int, int], degree: int, n_gauss: int,
+               hessian: bool = False) -> BodyMesh:
+    """Tensor-product B-spline space and Gauss rule on a body (elements = [vertical, horizontal]);
+    ``hessian``: also the second derivatives of the basis functions (``d2NdX2``)."""
     ny, nx = elements
     bx = Basis1D(degree, nx, periodic=True)
     by = Basis1D(degree, ny, periodic=False)
@@ -118,6 +135,7 @@ def build_mesh(bmap: BodyMap, elements: tuple[int, int], degree: int, n_gauss: i
     dNx, _ = bx.eval(gx, 1, ex)
     Ny, iy = by.eval(gy, 0, ey)
     dNy, _ = by.eval(gy, 1, ey)
+    d2Nx, d2Ny = bx.eval(gx, 2, ex)[0], by.eval(gy, 2, ey)[0]
     p1 = degree + 1
     nq1 = n_gauss
     # element (a along ξ, b along η) -> quadrature points (qa, qb) tensor products
@@ -127,6 +145,7 @@ def build_mesh(bmap: BodyMap, elements: tuple[int, int], degree: int, n_gauss: i
     conn = np.empty((n_el, n_loc), np.int64)
     N = np.empty((n_el, n_q, n_loc))
     dN = np.empty((n_el, n_q, n_loc, 2))
+    d2N = np.empty((n_el, n_q, n_loc, 3)) if hessian else None  # ξξ, ξη, ηη
     w = np.empty((n_el, n_q))
     XI = np.empty((n_el, n_q))
     ETA = np.empty((n_el, n_q))
@@ -145,6 +164,9 @@ def build_mesh(bmap: BodyMap, elements: tuple[int, int], degree: int, n_gauss: i
             N[el] = Nq
             dN[el, :, :, 0] = dxi
             dN[el, :, :, 1] = deta
+            if hessian:
+                for c, (fx, fy) in enumerate(((d2Nx, Ny), (dNx, dNy), (Nx, d2Ny))):
+                    d2N[el, :, :, c] = np.einsum("qi,rj->rqji", fx[qa], fy[qb]).reshape(n_q, n_loc)
             w[el] = (wy[qb][:, None] * wx[qa][None, :]).ravel()
             XI[el] = np.tile(gx[qa], nq1)
             ETA[el] = np.repeat(gy[qb], nq1)
@@ -154,4 +176,13 @@ def build_mesh(bmap: BodyMap, elements: tuple[int, int], degree: int, n_gauss: i
         raise ValueError("body map is not invertible: texture amplitude exceeds the body height")
     jinv = np.linalg.inv(jac)  # d(ξ,η)/dX
     dNdX = np.einsum("eqlk,eqkj->eqlj", dN, jinv)
-    return BodyMesh(bmap, bx, by, conn, dNdX, N, w * det, Xq)
+    d2NdX2 = None
+    if hessian:
+        # N_,ij = (N_,kl − N_,m X_m,kl) ξ_k,i ξ_l,j with the map's second derivatives X_m,kl
+        Xkl = bmap.second_derivatives(XI, ETA)  # (n_el, n_q, 2, 3): m; ξξ, ξη, ηη
+        g = d2N - np.einsum("eqlm,eqmc->eqlc", dNdX, Xkl)
+        G = np.empty(g.shape[:-1] + (2, 2))
+        G[..., 0, 0], G[..., 0, 1], G[..., 1, 0], G[..., 1, 1] = g[..., 0], g[..., 1], g[..., 1], g[..., 2]
+        H = np.einsum("eqlkn,eqki,eqnj->eqlij", G, jinv, jinv)
+        d2NdX2 = np.stack([H[..., 0, 0], H[..., 0, 1], H[..., 1, 1]], axis=-1)
+    return BodyMesh(bmap, bx, by, conn, dNdX, N, w * det, Xq, d2NdX2)

@@ -92,7 +92,8 @@ class Model:
         smap, mmap = body_maps(cfg)
         self.W = cfg.cell.width
         slave_mesh = build_mesh(smap, tuple(cfg.slave.elements), p, p + 3)
-        master_mesh = build_mesh(mmap, tuple(cfg.master.elements), p, p + 1)
+        regularized = cfg.solver.gradient_regularization > 0 and bool(cfg.master.all_particles)
+        master_mesh = build_mesh(mmap, tuple(cfg.master.elements), p, p + 1, hessian=regularized)
         self.slave = self._body(slave_mesh, 0, cfg.slave)
         self.master = self._body(master_mesh, self.slave.n_dofs, cfg.master)
         if phase_fn is None and cfg.master.all_particles:
@@ -100,12 +101,15 @@ class Model:
 
             phase_fn = particle_phase(cfg)
         self.particle_fraction = None  # (n_el, n_q) of the master, where it has particles
+        self.softness = None  # (n_el, n_q): phase.Phase.softness, where it has particles
         if phase_fn is not None:  # heterogeneous master: moduli (and material ids) per point
             self.master.Kq, self.master.Gq, *extra = phase_fn(master_mesh)
             if extra:
                 self.master.model = extra[0]
             if len(extra) > 1:
                 self.particle_fraction = extra[1]
+            if len(extra) > 2:
+                self.softness = extra[2]
         self.n_full = self.slave.n_dofs + self.master.n_dofs
         h_m = self.W / cfg.master.elements[1]
         G_m = cfg.master.shear_modulus
@@ -116,6 +120,9 @@ class Model:
                                cfg.solver.slip_smoothing, cfg.solver.penalty_gap, cfg.solver.projection)
         self._number_dofs()
         self._build_pattern()
+        self._gradient = None  # (elements, dofs, matrices, CSR values) of theory §10.2
+        if regularized and self.softness is not None and np.any(self.softness > 0):
+            self._gradient = self._gradient_term(cfg.solver.gradient_regularization * G_m)
         self.timings = {"bulk": 0.0, "contact": 0.0, "n_evaluations": 0, "n_bulk_reused": 0}
         self._bulk_last = None  # (u, f, data, energy, min J) of the last bulk evaluation
 
@@ -275,6 +282,28 @@ class Model:
             scatter(me, slots, data)
         return data
 
+    def _gradient_term(self, k_scale: float):
+        """The strain-gradient regularization of the soft particles' phase (theory §10.2,
+        eq. 10.5): Ψ_r = ½ Σ_q k_r s_q w_q Σ_i |∇∇u_i|² with k_r = γ_r G_m h² and s_q the
+        softness (Σ_c φ_c max(0, 1 − MR_c)), a quadratic energy, so its element matrices
+        are assembled once. Returns the elements that hold soft particle, their full dofs,
+        their matrices and the values in the CSR pattern."""
+        mesh, phi = self.master.mesh, self.softness
+        h = min(self.W / mesh.bx.n_elements, mesh.map.height / mesh.by.n_elements)
+        els = np.flatnonzero(np.any(phi > 0, axis=1))
+        H = mesh.d2NdX2[els]  # (n, n_q, n_loc, 3): XX, XY, YY
+        w = k_scale * h * h * phi[els] * mesh.wdet[els]
+        m = np.einsum("eq,eqac,eqbc,c->eab", w, H, H, np.array([1.0, 2.0, 1.0]))
+        n_loc = m.shape[1]
+        ke = np.zeros((len(els), 2 * n_loc, 2 * n_loc))
+        ke[:, 0::2, 0::2] = m
+        ke[:, 1::2, 1::2] = m
+        d = self.master.dof0 + 2 * mesh.conn[els]
+        dofs = np.stack([d, d + 1], axis=-1).reshape(len(els), -1)
+        data = np.zeros(self.nnz)
+        scatter(ke, self._bulk_slots[1][els], data)
+        return els, dofs, ke, data
+
     # ------------------------------------------------------------ evaluation
     def _bulk(self, u, want_matrix):
         """Bulk forces, CSR tangent values (None without the matrix), strain energy and
@@ -299,6 +328,13 @@ class Model:
                                  data if want_matrix else self._no_data)
             energy += e
             jmin = min(jmin, j)
+        if self._gradient is not None:
+            _, dofs, ke, reg = self._gradient
+            fe = np.einsum("eab,eb->ea", ke, u[dofs])
+            np.add.at(f, dofs, fe)
+            energy += 0.5 * float(np.sum(fe * u[dofs]))
+            if want_matrix:
+                data += reg
         self._bulk_last = (u.copy(), f, data, energy, jmin)
         return f, data, energy, jmin
 

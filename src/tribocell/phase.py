@@ -66,6 +66,15 @@ class Phase:
         """(n_el, n_q) total particle fraction of each tile."""
         return self.phi.sum(axis=0)
 
+    def softness(self, G_m: float) -> np.ndarray:
+        """(n_el, n_q) Σ_c φ_c max(0, 1 − G_c/G_m): where the particles are softer than the
+        matrix, and by how much (the weight of the regularization of theory §10.2; 0 for
+        MR ≥ 1, so MR = 1 stays the homogeneous master)."""
+        out = np.zeros(self.phi.shape[1:])
+        for c, phi in zip(self.circles, self.phi):
+            out += phi * max(0.0, 1.0 - c.shear_modulus / G_m)
+        return out
+
     def quadrature_area(self, wdet: np.ndarray) -> np.ndarray:
         """(n_circles,) µm², particle areas as the bulk quadrature sees them: Σ_q wdet φ."""
         return np.einsum("ceq,eq->c", self.phi, wdet)
@@ -221,13 +230,15 @@ def master_phase(cfg, master_map=None, n_gauss: int | None = None) -> Phase:
 
 
 def phase_fn(cfg):
-    """``Model``'s hook: mesh → (Kq, Gq, model_q, fraction) for the particles of ``cfg``
-    (fraction: the particle fraction of each quadrature tile)."""
+    """``Model``'s hook: mesh → (Kq, Gq, model_q, fraction, softness) for the particles of
+    ``cfg`` (fraction: the particle fraction of each quadrature tile; softness:
+    :meth:`Phase.softness`)."""
     m = cfg.master
 
     def fn(mesh):
         n_gauss = math.isqrt(mesh.wdet.shape[1])
         ph = master_phase(cfg, mesh.map, n_gauss)
-        return (*ph.moduli(m.bulk_ratio * m.shear_modulus, m.shear_modulus, MODELS[m.material]), ph.fraction)
+        return (*ph.moduli(m.bulk_ratio * m.shear_modulus, m.shear_modulus, MODELS[m.material]), ph.fraction,
+                ph.softness(m.shear_modulus))
 
     return fn
