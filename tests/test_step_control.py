@@ -170,3 +170,31 @@ def test_steps_held_short_by_the_error_control_are_no_crawl(monkeypatch):
     # tried, since 8 η(s*) > tol; the 1024 steps are far more than the crawl window
     assert all(s == pytest.approx(s_star) for s in passed)
     assert len(passed) == 1024 > st.crawl_steps_dynamic
+
+
+def test_a_step_at_the_minimum_is_kept_whatever_its_local_error():
+    """A dynamic step above ``dynamics.error_tol`` is cut back, unless half of it would be
+    below ``dynamics.min_step``: then a cut-back could only end the run, so the step is
+    kept and counted (``n_time_over_at_min_step``)."""
+    import scipy.sparse as sp
+
+    from tribocell.solver import Inertia, SlideLoop
+
+    cfg = cell(GENTLE, **{"dynamics.error_tol": 1e-6}).resolve()
+    st = Stepper(Model(cfg, top="rigid"), cfg)
+    st.set_dynamic(1e-5)
+    base = st.base_step(cfg.loading.steps_per_pass)
+    st.loop = SlideLoop(base=base, dU=base)
+    m = st.model
+    q = np.zeros(m.n)
+    out = SimpleNamespace(q=q + 1e-3, ev=SimpleNamespace(K=sp.identity(m.n, format="csr")))
+    reasons = {}
+    for steps in (1.0, 1.5, 4.0):  # the step in units of the minimum step
+        dt = steps * cfg.dynamics.min_step * base / st.velocity
+        st._inertia = Inertia(st._mass, m.indices, m.indptr, dt, q, np.zeros(m.n), np.zeros(m.n))
+        reasons[steps] = st._time_error_exceeded(out)
+        assert st.time_error > 1e-6  # far above the tolerance each time
+    assert reasons[1.0] == reasons[1.5] == ""
+    assert "dynamics.error_tol" in reasons[4.0]
+    t = st.newton.timings
+    assert t["n_time_over_at_min_step"] == 2 and t["n_time_rejected"] == 1

@@ -892,6 +892,12 @@ class Stepper:
         if self.time_error <= tol:
             return ""
         t = self.newton.timings
+        L = self.loop
+        if L is not None and 0.5 * I.dt * self.velocity < self.cfg.dynamics.min_step * L.base:
+            # half the step would be below dynamics.min_step: a cut-back could only end the
+            # run, so the step is kept (and counted) as the best the minimum step allows
+            t["n_time_over_at_min_step"] = t.get("n_time_over_at_min_step", 0) + 1
+            return ""
         t["n_time_rejected"] = t.get("n_time_rejected", 0) + 1
         return (f"local error of the dynamic step {self.time_error:.2g} × the smallest element "
                 f"> dynamics.error_tol = {tol:g}")
