@@ -96,6 +96,8 @@ def test_particle_radius_fixed_when_cell_changes_unless_vf_given():
         ("dynamics.density=0", "dynamics.density", "greater than 0"),
         ("dynamics.error_tol=2", "dynamics.error_tol", "less than or equal to 1"),
         ("solver.gradient_regularization=-1", "solver.gradient_regularization", "greater than or equal to 0"),
+        ("solver.cavity_barrier=-1", "solver.cavity_barrier", "greater than or equal to 0"),
+        ("solver.cavity_barrier_j=1", "solver.cavity_barrier_j", "less than 1"),
         ("cell.width=nan", "cell.width", "finite"),
         ("cell.foo=1", "cell.foo", "unknown config key"),
         ("master.particle.colour=1", "master.particle.colour", "unknown config key"),

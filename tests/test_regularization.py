@@ -1,6 +1,7 @@
-"""The strain-gradient regularization of soft particles (theory §10.2,
-``solver.gradient_regularization``): second derivatives of the basis, the energy in
-closed form, and the tangent."""
+"""The regularizations of soft particles: the strain-gradient energy (theory §10.2,
+``solver.gradient_regularization``: second derivatives of the basis, the energy in
+closed form, the tangent) and the cavity barrier (theory §10.3, ``solver.cavity_barrier``:
+its energy in closed form, its forces and tangent by finite differences)."""
 
 import math
 
@@ -131,3 +132,82 @@ def test_the_model_tangent_with_the_regularization_matches_finite_differences():
     K0 = Model(cfg.with_overrides({"solver.gradient_regularization": 0.0})).evaluate(
         q, U, st.p, st.cs.copy()).K.toarray()
     assert np.max(np.abs(K - K0)) > 1e-6 * np.max(np.abs(K))
+
+
+def test_the_cavity_barrier_energy_of_a_uniform_compression_is_its_closed_form():
+    """u_y = c (Y − Y₀) on the flat master: J = 1 + c everywhere, so below J_b the barrier
+    holds ½ κ_b G_m (J_b − J)² (1 − MR) πr², and above J_b nothing."""
+    kappa, jb = 30.0, 0.3
+    base = Config().with_overrides({"master.particle": VOID}).resolve()
+    off = Model(base)
+    on = Model(base.with_overrides({"solver.cavity_barrier": kappa, "solver.cavity_barrier_j": jb}))
+    assert off._barrier is None and on._barrier is not None
+    r = master_phase(base).circles[0].r
+    y0 = on.master.mesh.map.offset
+    for c, gap in ((-0.8, 0.1), (-0.75, 0.05), (-0.6, 0.0), (0.1, 0.0)):
+        u = _parabola(on, lambda Y: c * (Y - y0))
+        psi = on._bulk(u, False)[2] - off._bulk(u, False)[2]
+        expected = 0.5 * kappa * base.master.shear_modulus * gap**2 * (1 - 1e-4) * math.pi * r * r
+        assert psi == pytest.approx(expected, rel=1e-8, abs=1e-12 * off._bulk(u, False)[2])
+
+
+def test_the_cavity_barrier_forces_are_the_gradient_of_its_energy():
+    """A compression below J_b with a random ripple: the barrier's forces (and the bulk's
+    share of them) against central differences of its energy, along random directions."""
+    base = Config().with_overrides({"master.particle": VOID}).resolve()
+    off = Model(base)
+    on = Model(base.with_overrides({"solver.cavity_barrier": 30.0}))
+    rng = np.random.default_rng(7)
+    u = _parabola(on, lambda Y: -0.75 * (Y - on.master.mesh.map.offset))
+    els, dofs, _ = on._barrier
+    u[dofs] += 2e-4 * rng.standard_normal(dofs.shape)  # J around J_b − 0.05, not uniform
+    f = np.zeros_like(u)
+    on._barrier_term(u, f, None)  # the barrier's own forces and energy
+    assert np.max(np.abs(f)) > 0
+    np.testing.assert_allclose(on._bulk(u, False)[0] - off._bulk(u, False)[0], f, atol=1e-9 * np.max(np.abs(f)))
+
+    def psi(v):
+        return on._barrier_term(v, np.zeros_like(v), None)
+
+    for _ in range(3):
+        v = np.zeros_like(u)
+        v[dofs] = rng.standard_normal(dofs.shape)
+        h = 1e-7  # ψ is quartic in u: the central difference's error is 2e-6 at h = 1e-6
+        fd = (psi(u + h * v) - psi(u - h * v)) / (2 * h)
+        assert fd == pytest.approx(float(f @ v), rel=1e-6)
+
+
+def test_the_model_tangent_with_the_cavity_barrier_matches_finite_differences():
+    cfg = cell(GENTLE, **{"slave.elements": [2, 3], "master.elements": [4, 6],
+                          "master.particle": {"mr": 0.01, "shift": 2.7, "vf": 0.25},
+                          "solver.cavity_barrier": 3.0, "solver.cavity_barrier_j": 0.9}).resolve()
+    model = Model(cfg)
+    st = Stepper(model, cfg)
+    st.approach()
+    st.ramp(2)
+    U, q = st.U + 0.005, st._rigid_shift(dU=0.005)
+    q = q + 3e-2 * np.random.default_rng(3).standard_normal(model.n)  # J below J_b in places
+    ev = model.evaluate(q, U, st.p, st.cs.copy())
+    K = ev.K.toarray()
+    hh = 1e-7
+    J = np.zeros_like(K)
+    for j in range(model.n):
+        e = np.zeros(model.n)
+        e[j] = hh
+        Rp = model.evaluate(q + e, U, st.p, st.cs.copy(), False).R
+        Rm = model.evaluate(q - e, U, st.p, st.cs.copy(), False).R
+        J[:, j] = (Rp - Rm) / (2 * hh)
+    assert np.max(np.abs(J - K)) <= 1e-6 * np.max(np.abs(K))
+    # and the barrier acts here: without it the tangent differs
+    K0 = Model(cfg.with_overrides({"solver.cavity_barrier": 0.0})).evaluate(
+        q, U, st.p, st.cs.copy()).K.toarray()
+    assert np.max(np.abs(K - K0)) > 1e-3 * np.max(np.abs(K))
+
+
+def test_no_cavity_barrier_where_no_particle_is_softer_than_the_matrix():
+    """Weighted by 1 − MR like the strain-gradient term: none for a stiff particle or
+    MR = 1 (the homogeneous master, SPEC §6)."""
+    for mr in (1.0, 8.0):
+        cfg = Config().with_overrides({"master.particle": {**VOID, "mr": mr},
+                                       "solver.cavity_barrier": 30.0}).resolve()
+        assert Model(cfg)._barrier is None

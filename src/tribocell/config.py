@@ -258,6 +258,13 @@ class Solver(_Model):
     #: 1 − MR (theory §10.2), so that a near-void particle can close like a third medium
     #: instead of folding its elements; 0 (default): off
     gradient_regularization: Annotated[float, Field(ge=0, le=1)] = 0.0
+    #: κ_b ≥ 0, in units of G_m: a volumetric barrier ½ κ_b G_m s ⟨J_b − J⟩² in the phase
+    #: of particles softer than the matrix (s = Σ φ_c max(0, 1 − MR_c)), so that a closing
+    #: near-void cavity stiffens as its walls meet instead of folding (theory §10.3); 0
+    #: (default): off
+    cavity_barrier: Annotated[float, Field(ge=0, le=1000)] = 0.0
+    #: J_b: the volume ratio below which the barrier acts
+    cavity_barrier_j: Annotated[float, Field(gt=0, lt=1)] = 0.3
 
 
 class Config(_Model):

@@ -123,6 +123,12 @@ class Model:
         self._gradient = None  # (elements, dofs, matrices, CSR values) of theory §10.2
         if regularized and self.softness is not None and np.any(self.softness > 0):
             self._gradient = self._gradient_term(cfg.solver.gradient_regularization * G_m)
+        self._barrier = None  # (elements, dofs, weights κ_b G_m s w) of theory §10.3
+        if cfg.solver.cavity_barrier > 0 and self.softness is not None and np.any(self.softness > 0):
+            els = np.flatnonzero(np.any(self.softness > 0, axis=1))
+            d = self.master.dof0 + 2 * master_mesh.conn[els]
+            weights = cfg.solver.cavity_barrier * G_m * self.softness[els] * master_mesh.wdet[els]
+            self._barrier = (els, np.stack([d, d + 1], axis=-1).reshape(len(els), -1), weights)
         self.timings = {"bulk": 0.0, "contact": 0.0, "n_evaluations": 0, "n_bulk_reused": 0}
         self._bulk_last = None  # (u, f, data, energy, min J) of the last bulk evaluation
 
@@ -304,6 +310,34 @@ class Model:
         scatter(ke, self._bulk_slots[1][els], data)
         return els, dofs, ke, data
 
+    def _barrier_term(self, u, f, data) -> float:
+        """Add the cavity barrier of theory §10.3, Ψ_b = Σ_q ½ w_q ⟨J_b − J_q⟩² with
+        w_q = κ_b G_m s_q w_q, to the forces ``f`` and (unless None) the CSR values
+        ``data``; return its energy. Only the elements that hold soft particle count."""
+        els, dofs, w = self._barrier
+        mesh = self.master.mesh
+        G = mesh.dNdX[els]  # (n, n_q, n_loc, 2)
+        ue = u[dofs].reshape(len(els), -1, 2)
+        F = np.eye(2) + np.einsum("eai,eqaj->eqij", ue, G)
+        J = F[..., 0, 0] * F[..., 1, 1] - F[..., 0, 1] * F[..., 1, 0]
+        g = np.maximum(0.0, self.cfg.solver.cavity_barrier_j - J)
+        if not np.any(g > 0):
+            return 0.0
+        # cofactor H = ∂J/∂F; P = ψ' H with ψ' = −w g; A = ψ'' H⊗H + ψ' ∂H/∂F, ψ'' = w [J < J_b]
+        H = np.stack([np.stack([F[..., 1, 1], -F[..., 1, 0]], -1),
+                      np.stack([-F[..., 0, 1], F[..., 0, 0]], -1)], -2)
+        dpsi = -w * g
+        fe = np.einsum("eq,eqij,eqaj->eai", dpsi, H, G).reshape(len(els), -1)
+        np.add.at(f, dofs, fe)
+        if data is not None:
+            HH = np.einsum("eqij,eqkl->eqijkl", H, H)
+            inv_j = np.divide(1.0, J, out=np.zeros_like(J), where=J > 0)  # J ≤ 0: rejected anyway
+            dH = (HH - np.einsum("eqil,eqkj->eqijkl", H, H)) * inv_j[..., None, None, None, None]
+            A = (w * (g > 0))[..., None, None, None, None] * HH + dpsi[..., None, None, None, None] * dH
+            ke = np.einsum("eqaj,eqijkl,eqbl->eaibk", G, A, G).reshape(fe.shape + fe.shape[-1:])
+            scatter(ke, self._bulk_slots[1][els], data)
+        return 0.5 * float(np.sum(w * g * g))
+
     # ------------------------------------------------------------ evaluation
     def _bulk(self, u, want_matrix):
         """Bulk forces, CSR tangent values (None without the matrix), strain energy and
@@ -335,6 +369,8 @@ class Model:
             energy += 0.5 * float(np.sum(fe * u[dofs]))
             if want_matrix:
                 data += reg
+        if self._barrier is not None:
+            energy += self._barrier_term(u, f, data)
         self._bulk_last = (u.copy(), f, data, energy, jmin)
         return f, data, energy, jmin
 
