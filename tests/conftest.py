@@ -56,6 +56,21 @@ def contact_fd_tangent(ct, u, st, h=1e-7):
     return J
 
 
+def model_fd_tangent(model, q, U, st, h=1e-7):
+    """Central finite differences of the model residual ``R(q)`` at slide ``U`` and the
+    stepper's pressure and contact states (copied for each evaluation)."""
+    import numpy as np
+
+    J = np.zeros((model.n, model.n))
+    for j in range(model.n):
+        e = np.zeros(model.n)
+        e[j] = h
+        Rp = model.evaluate(q + e, U, st.p, st.cs.copy(), False).R
+        Rm = model.evaluate(q - e, U, st.p, st.cs.copy(), False).R
+        J[:, j] = (Rp - Rm) / (2 * h)
+    return J
+
+
 @pytest.fixture
 def make_cell():
     return cell

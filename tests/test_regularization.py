@@ -7,7 +7,7 @@ import math
 
 import numpy as np
 import pytest
-from conftest import GENTLE, cell
+from conftest import GENTLE, cell, model_fd_tangent
 
 from tribocell.config import Config
 from tribocell.geometry import build_mesh
@@ -105,35 +105,6 @@ def test_no_regularization_where_no_particle_is_softer_than_the_matrix():
         assert Model(cfg)._gradient is None
 
 
-def test_the_model_tangent_with_the_regularization_matches_finite_differences():
-    cfg = cell(GENTLE, **{"slave.elements": [2, 3], "master.elements": [4, 6],
-                          "master.particle": {"mr": 0.01, "shift": 2.7, "vf": 0.25},
-                          "solver.gradient_regularization": 0.5}).resolve()
-    model = Model(cfg)
-    assert model._gradient is not None
-    st = Stepper(model, cfg)
-    st.approach()
-    st.ramp(2)
-    U, q = st.U + 0.005, st._rigid_shift(dU=0.005)
-    rng = np.random.default_rng(3)
-    q = q + 1e-3 * rng.standard_normal(model.n)  # curvature in the field
-    ev = model.evaluate(q, U, st.p, st.cs.copy())
-    K = ev.K.toarray()
-    hh = 1e-7
-    J = np.zeros_like(K)
-    for j in range(model.n):
-        e = np.zeros(model.n)
-        e[j] = hh
-        Rp = model.evaluate(q + e, U, st.p, st.cs.copy(), False).R
-        Rm = model.evaluate(q - e, U, st.p, st.cs.copy(), False).R
-        J[:, j] = (Rp - Rm) / (2 * hh)
-    assert np.max(np.abs(J - K)) <= 1e-6 * np.max(np.abs(K))
-    # and the regularization is in it: without it the tangent differs
-    K0 = Model(cfg.with_overrides({"solver.gradient_regularization": 0.0})).evaluate(
-        q, U, st.p, st.cs.copy()).K.toarray()
-    assert np.max(np.abs(K - K0)) > 1e-6 * np.max(np.abs(K))
-
-
 def test_the_cavity_barrier_energy_of_a_uniform_compression_is_its_closed_form():
     """u_y = c (Y − Y₀) on the flat master: J = 1 + c everywhere, so below J_b the barrier
     holds ½ κ_b G_m (J_b − J)² (1 − MR) πr², and above J_b nothing."""
@@ -177,31 +148,26 @@ def test_the_cavity_barrier_forces_are_the_gradient_of_its_energy():
         assert fd == pytest.approx(float(f @ v), rel=1e-6)
 
 
-def test_the_model_tangent_with_the_cavity_barrier_matches_finite_differences():
+@pytest.mark.parametrize("over, ripple, share", [
+    ({"solver.gradient_regularization": 0.5}, 1e-3, 1e-6),  # the ripple: curvature in the field
+    ({"solver.cavity_barrier": 3.0, "solver.cavity_barrier_j": 0.9}, 3e-2, 1e-3),  # J < J_b in places
+], ids=["gradient", "barrier"])
+def test_the_model_tangent_with_a_regularization_matches_finite_differences(over, ripple, share):
     cfg = cell(GENTLE, **{"slave.elements": [2, 3], "master.elements": [4, 6],
-                          "master.particle": {"mr": 0.01, "shift": 2.7, "vf": 0.25},
-                          "solver.cavity_barrier": 3.0, "solver.cavity_barrier_j": 0.9}).resolve()
+                          "master.particle": {"mr": 0.01, "shift": 2.7, "vf": 0.25}, **over}).resolve()
     model = Model(cfg)
     st = Stepper(model, cfg)
     st.approach()
     st.ramp(2)
     U, q = st.U + 0.005, st._rigid_shift(dU=0.005)
-    q = q + 3e-2 * np.random.default_rng(3).standard_normal(model.n)  # J below J_b in places
-    ev = model.evaluate(q, U, st.p, st.cs.copy())
-    K = ev.K.toarray()
-    hh = 1e-7
-    J = np.zeros_like(K)
-    for j in range(model.n):
-        e = np.zeros(model.n)
-        e[j] = hh
-        Rp = model.evaluate(q + e, U, st.p, st.cs.copy(), False).R
-        Rm = model.evaluate(q - e, U, st.p, st.cs.copy(), False).R
-        J[:, j] = (Rp - Rm) / (2 * hh)
+    q = q + ripple * np.random.default_rng(3).standard_normal(model.n)
+    K = model.evaluate(q, U, st.p, st.cs.copy()).K.toarray()
+    J = model_fd_tangent(model, q, U, st)
     assert np.max(np.abs(J - K)) <= 1e-6 * np.max(np.abs(K))
-    # and the barrier acts here: without it the tangent differs
-    K0 = Model(cfg.with_overrides({"solver.cavity_barrier": 0.0})).evaluate(
-        q, U, st.p, st.cs.copy()).K.toarray()
-    assert np.max(np.abs(K - K0)) > 1e-3 * np.max(np.abs(K))
+    # and the regularization is in it: without it the tangent differs
+    off = {key: 0.0 for key in over if key != "solver.cavity_barrier_j"}
+    K0 = Model(cfg.with_overrides(off)).evaluate(q, U, st.p, st.cs.copy()).K.toarray()
+    assert np.max(np.abs(K - K0)) > share * np.max(np.abs(K))
 
 
 def test_no_cavity_barrier_where_no_particle_is_softer_than_the_matrix():

@@ -4,7 +4,7 @@ finite differences of the residual (docs/theory.md §5.6–5.7, §4)."""
 import numpy as np
 import pytest
 
-from conftest import GENTLE, cell, contact_fd_tangent
+from conftest import GENTLE, cell, contact_fd_tangent, model_fd_tangent
 from tribocell.contact import Contact
 from tribocell.geometry import BodyMap, build_mesh
 from tribocell.model import Model
@@ -81,14 +81,7 @@ def test_model_tangent_matches_finite_differences():
     ev = model.evaluate(q, U, st.p, st.cs.copy())
     assert ev.contact.active.sum() >= 2
     K = ev.K.toarray()
-    h = 1e-7
-    J = np.zeros_like(K)
-    for j in range(model.n):
-        e = np.zeros(model.n)
-        e[j] = h
-        Rp = model.evaluate(q + e, U, st.p, st.cs.copy(), False).R
-        Rm = model.evaluate(q - e, U, st.p, st.cs.copy(), False).R
-        J[:, j] = (Rp - Rm) / (2 * h)
+    J = model_fd_tangent(model, q, U, st)
     assert np.max(np.abs(J - K)) <= 1e-6 * np.max(np.abs(K))
 
 
