@@ -311,9 +311,10 @@ class Model:
         return els, dofs, ke, data
 
     def _barrier_term(self, u, f, data) -> float:
-        """Add the cavity barrier of theory §10.3, Ψ_b = Σ_q ½ w_q ⟨J_b − J_q⟩² with
-        w_q = κ_b G_m s_q w_q, to the forces ``f`` and (unless None) the CSR values
-        ``data``; return its energy. Only the elements that hold soft particle count."""
+        """Add the cavity barrier of theory §10.3, Ψ_b = Σ_q ½ c_q ⟨J_b − J_q⟩² with
+        c_q = κ_b G_m s_q × (the point's weight × det J of the map), to the forces ``f``
+        and (unless None) the CSR values ``data``; return its energy. Only the elements
+        that hold soft particle count."""
         els, dofs, w = self._barrier
         mesh = self.master.mesh
         G = mesh.dNdX[els]  # (n, n_q, n_loc, 2)
