@@ -107,7 +107,7 @@ def test_no_regularization_where_no_particle_is_softer_than_the_matrix():
 
 def test_the_cavity_barrier_energy_of_a_uniform_compression_is_its_closed_form():
     """u_y = c (Y − Y₀) on the flat master: J = 1 + c everywhere, so below J_b the barrier
-    holds ½ κ_b G_m (J_b − J)² (1 − MR) πr², and above J_b nothing."""
+    holds ½ κ_b G_m (J_b − J)² (1 − MR) πr², and above J_b nothing, bit for bit."""
     kappa, jb = 30.0, 0.3
     base = Config().with_overrides({"master.particle": VOID}).resolve()
     off = Model(base)
@@ -120,6 +120,10 @@ def test_the_cavity_barrier_energy_of_a_uniform_compression_is_its_closed_form()
         psi = on._bulk(u, False)[2] - off._bulk(u, False)[2]
         expected = 0.5 * kappa * base.master.shear_modulus * gap**2 * (1 - 1e-4) * math.pi * r * r
         assert psi == pytest.approx(expected, rel=1e-8, abs=1e-12 * off._bulk(u, False)[2])
+        if gap == 0.0:  # above J_b the model is the unregularized one bit for bit (theory §10.3)
+            f_on, data_on, e_on, _ = on._bulk(u, True)
+            f_off, data_off, e_off, _ = off._bulk(u, True)
+            assert e_on == e_off and np.array_equal(f_on, f_off) and np.array_equal(data_on, data_off)
 
 
 def test_the_cavity_barrier_forces_are_the_gradient_of_its_energy():
