@@ -120,15 +120,15 @@ class Model:
                                cfg.solver.slip_smoothing, cfg.solver.penalty_gap, cfg.solver.projection)
         self._number_dofs()
         self._build_pattern()
+        soft = self._soft_elements()
         self._gradient = None  # (elements, dofs, matrices, CSR values) of theory §10.2
-        if regularized and self.softness is not None and np.any(self.softness > 0):
-            self._gradient = self._gradient_term(cfg.solver.gradient_regularization * G_m)
+        if regularized and soft is not None:
+            self._gradient = self._gradient_term(cfg.solver.gradient_regularization * G_m, *soft)
         self._barrier = None  # (elements, dofs, weights κ_b G_m s w) of theory §10.3
-        if cfg.solver.cavity_barrier > 0 and self.softness is not None and np.any(self.softness > 0):
-            els = np.flatnonzero(np.any(self.softness > 0, axis=1))
-            d = self.master.dof0 + 2 * master_mesh.conn[els]
+        if cfg.solver.cavity_barrier > 0 and soft is not None:
+            els, dofs = soft
             weights = cfg.solver.cavity_barrier * G_m * self.softness[els] * master_mesh.wdet[els]
-            self._barrier = (els, np.stack([d, d + 1], axis=-1).reshape(len(els), -1), weights)
+            self._barrier = (els, dofs, weights)
         self.timings = {"bulk": 0.0, "contact": 0.0, "n_evaluations": 0, "n_bulk_reused": 0}
         self._bulk_last = None  # (u, f, data, energy, min J) of the last bulk evaluation
 
@@ -288,15 +288,24 @@ class Model:
             scatter(me, slots, data)
         return data
 
-    def _gradient_term(self, k_scale: float):
+    def _soft_elements(self):
+        """(elements, their full dofs (n, 2 n_loc): x then y of each control point) of the master
+        that hold particle softer than the matrix (softness > 0), the support of the
+        regularizations of theory §10.2–10.3; None where there are none."""
+        if self.softness is None or not np.any(self.softness > 0):
+            return None
+        els = np.flatnonzero(np.any(self.softness > 0, axis=1))
+        d = self.master.dof0 + 2 * self.master.mesh.conn[els]
+        return els, np.stack([d, d + 1], axis=-1).reshape(len(els), -1)
+
+    def _gradient_term(self, k_scale: float, els, dofs):
         """The strain-gradient regularization of the soft particles' phase (theory §10.2,
         eq. 10.5): Ψ_r = ½ Σ_q k_r s_q w_q Σ_i |∇∇u_i|² with k_r = γ_r G_m h² and s_q the
         softness (Σ_c φ_c max(0, 1 − MR_c)), a quadratic energy, so its element matrices
-        are assembled once. Returns the elements that hold soft particle, their full dofs,
-        their matrices and the values in the CSR pattern."""
+        are assembled once, on the soft elements ``els`` with their full ``dofs``. Returns
+        those, their matrices and the values in the CSR pattern."""
         mesh, phi = self.master.mesh, self.softness
         h = min(self.W / mesh.bx.n_elements, mesh.map.height / mesh.by.n_elements)
-        els = np.flatnonzero(np.any(phi > 0, axis=1))
         H = mesh.d2NdX2[els]  # (n, n_q, n_loc, 3): XX, XY, YY
         w = k_scale * h * h * phi[els] * mesh.wdet[els]
         m = np.einsum("eq,eqac,eqbc,c->eab", w, H, H, np.array([1.0, 2.0, 1.0]))
@@ -304,8 +313,6 @@ class Model:
         ke = np.zeros((len(els), 2 * n_loc, 2 * n_loc))
         ke[:, 0::2, 0::2] = m
         ke[:, 1::2, 1::2] = m
-        d = self.master.dof0 + 2 * mesh.conn[els]
-        dofs = np.stack([d, d + 1], axis=-1).reshape(len(els), -1)
         data = np.zeros(self.nnz)
         scatter(ke, self._bulk_slots[1][els], data)
         return els, dofs, ke, data
