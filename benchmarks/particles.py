@@ -113,11 +113,14 @@ def checkpointed(ck: Path, cfg_of):
     """(result, wall s over all resumes) of the run kept in checkpoint ``ck``, resumed or
     started there with ``cfg_of(finished)`` (``finished``: the checkpoint when its run is
     complete, else None). A finished run is only read back: rewriting its checkpoint
-    would add the read to its wall time."""
+    would add the read to its wall time. One extended past its end (more passes, other
+    settings) is not saved again, and its wall time is the checkpoint's plus the
+    extension's."""
     kept = load_checkpoint(ck) if ck.exists() else None
     finished = kept if kept is not None and kept.meta["status"] == "converged" else None
     r = simulate(cfg_of(finished), checkpoint=None if finished else ck, resume=kept)
-    return r, (finished.meta["wall_seconds"] if finished else r.wall_seconds)
+    extended = finished is not None and r.n_steps > finished.n_steps  # slid further
+    return r, (finished.meta["wall_seconds"] if finished and not extended else r.wall_seconds)
 
 
 def default_cell(kind: str, workdir: Path, meshes) -> None:
@@ -171,8 +174,9 @@ def default_alpha(ks, workdir: Path, passes: float, mesh=(45, 81), figure: Path 
     nh = mesh[1]
     print(f"### unilateral composite default cell (MR 8, VF 0.25, d = 0), master {list(mesh)}, "
           f"α = k/36; AFC and P2P over pass {over}\n")
-    print("| k | α | phase (elements) | status | steps (regularized) | Newton its | AFC | P2P | wall (s) |")
-    print("|---|---|---|---|---|---|---|---|---|")
+    print("| k | α | phase (elements) | status | steps (regularized) | Newton its | AFC | P2P "
+          "| max / min MFC | wall (s) |")
+    print("|---|---|---|---|---|---|---|---|---|---|")
     rows, signals = [], {}
     for k in ks:
         alpha = k / 36
@@ -187,11 +191,14 @@ def default_alpha(ks, workdir: Path, passes: float, mesh=(45, 81), figure: Path 
         u, t, mfc = np.asarray(r["slide"]), r.steps["t_over_T"], np.asarray(r["mfc"])
         w = r.sliding & (u >= over - 1.0 - 1e-9) & (u <= over + 1e-9)
         ok = r.converged or u.max() >= over - 1e-9
-        a, p = (afc_of(t, mfc, w), p2p_of(mfc, w, t)) if ok else (float("nan"), float("nan"))
+        nan = float("nan")
+        a, p = (afc_of(t, mfc, w), p2p_of(mfc, w, t)) if ok else (nan, nan)
+        hi, lo = (mfc[w].max(), mfc[w].min()) if ok and w.any() else (nan, nan)  # of the samples
         phase = (nh * alpha / 2) % 1.0
         print(f"| {k} | {alpha:.5f} | {phase:.3f} | {r.status[:60]} "
               f"| {r.n_steps} ({int(np.asarray(r['regularized']).sum())}) "
-              f"| {int(np.asarray(r['newton_iterations']).sum())} | {a:.6f} | {p:.6f} | {wall:.0f} |", flush=True)
+              f"| {int(np.asarray(r['newton_iterations']).sum())} | {a:.6f} | {p:.6f} | {hi:.6f} / {lo:.6f} "
+              f"| {wall:.0f} |", flush=True)
         if ok:
             rows.append((phase, a, p))
             signals[k] = (u[r.sliding], mfc[r.sliding])
