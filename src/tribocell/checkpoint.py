@@ -43,6 +43,7 @@ RESUMABLE = (
     "solver.penalty", "solver.penalty_tangent", "solver.penalty_gap",  # the augmented Lagrangian's solution does not depend on them
     "solver.projection",  # the saved state is projected anew (theory §5.9)
     "solver.slip_smoothing",  # the rounding acts only within δ of the Coulomb limit (theory eq. 5.5b)
+    "solver.self_contact",  # zero while the slave's surface does not fold shut (theory §5.10)
 )
 
 _BOOL_FIELDS = ("sliding", "regularized", "relaxed")

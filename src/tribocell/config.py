@@ -265,6 +265,11 @@ class Solver(_Model):
     cavity_barrier: Annotated[float, Field(ge=0, le=1000)] = 0.0
     #: J_b: the volume ratio below which the barrier acts
     cavity_barrier_j: Annotated[float, Field(gt=0, lt=1)] = 0.3
+    #: contact of the slave's surface with itself (theory §5.10): a penalty ½ ε_N g² where
+    #: a point of the slave's surface lies inside another part of it, so that the flanks
+    #: of a valley that folds shut under the pressure meet instead of passing through
+    #: each other; zero, and the run unchanged, while the surface does not fold shut
+    self_contact: bool = True
 
 
 class Config(_Model):

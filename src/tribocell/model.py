@@ -29,6 +29,7 @@ from .bulk import assemble_bulk, scatter
 from .contact import Contact, ContactEval, ContactState
 from .geometry import BodyMap, BodyMesh, build_mesh
 from .materials import MODELS
+from .selfcontact import SelfContact
 from .spline import gauss_points
 from .texture import FourierProfile
 
@@ -118,6 +119,9 @@ class Model:
         self.contact = Contact(master_mesh, slave_mesh, self.master.dof0, self.slave.dof0,
                                cfg.solver.contact_points, cfg.interface.mu, self.eps_n, self.eps_t,
                                cfg.solver.slip_smoothing, cfg.solver.penalty_gap, cfg.solver.projection)
+        self.self_contact = None  # theory §5.10
+        if cfg.solver.self_contact:
+            self.self_contact = SelfContact(self.contact, cfg.solver.contact_points, self.eps_n)
         self._number_dofs()
         self._build_pattern()
         soft = self._soft_elements()
@@ -390,8 +394,16 @@ class Model:
         t1 = time.perf_counter()
         cev = self.contact.evaluate(u, cstate, want_matrix)
         f[self.contact.cdofs] += cev.f
+        Kc = cev.K
+        if self.self_contact is not None:
+            fs, Ks, es = self.self_contact.evaluate(u, want_matrix)
+            if es > 0:
+                f[self.contact.cdofs] += fs
+                energy += es
+                if want_matrix:
+                    Kc = Kc + Ks
         if want_matrix:  # a new array: the bulk values stay as they were for reuse
-            data = data + np.bincount(self._contact_slots_ok, weights=cev.K[self._contact_ok],
+            data = data + np.bincount(self._contact_slots_ok, weights=Kc[self._contact_ok],
                                       minlength=self.nnz)
         self.timings["bulk"] += t1 - t0
         self.timings["contact"] += time.perf_counter() - t1
