@@ -59,6 +59,13 @@ def friction_law(t_tr, limit, active, delta=0.0):
     return t, stick, d_tr, d_lim
 
 
+def normal_gap_hessian(ZZ, Z, e, D, kc, g, il2):
+    """H_g = ∇²g of the normal gap per point, theory eq. 5.9c: (n, L, L) from Z = ∇ζ and
+    e = ν·∇c' (n, L), ZZ = Z⊗Z, D, κ_c = ν·c'', g and 1/|c'|² (as (n, 1, 1))."""
+    return il2 * (-(D * kc)[:, None, None] * ZZ - D[:, None, None] * (Z[:, :, None] * e[:, None, :]
+                  + e[:, :, None] * Z[:, None, :]) + g[:, None, None] * e[:, :, None] * e[:, None, :])
+
+
 @dataclass
 class ContactState:
     """Per-node multipliers and per-point history; all arrays owned by the solver."""
@@ -505,8 +512,7 @@ class Contact:
             il2 = 1.0 / l2[:, None, None]
             if normal:  # theory eq. 5.9c
                 e = nx[:, None] * dc1x + ny[:, None] * dc1y
-                H_g = il2 * (-(D * kc)[:, None, None] * ZZ - D[:, None, None] * (Z[:, :, None] * e[:, None, :]
-                             + e[:, :, None] * Z[:, None, :]) + gq[:, None, None] * e[:, :, None] * e[:, None, :])
+                H_g = normal_gap_hessian(ZZ, Z, e, D, kc, gq, il2)
             else:
                 Cp = -fp[:, None] * dc1x + dc1y
                 kg = (cy2 * cx1 - cy1 * cx2) / cx1

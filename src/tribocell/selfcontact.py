@@ -19,7 +19,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .contact import Contact
+from .contact import Contact, normal_gap_hessian
 from .spline import gauss_points
 
 
@@ -116,9 +116,7 @@ class SelfContact:
         if want_matrix:
             Z = (c1[:, 0, None] * drx + c1[:, 1, None] * dry + rx[:, None] * dc1x + ry[:, None] * dc1y) / D[:, None]
             e = nx[:, None] * dc1x + ny[:, None] * dc1y
-            ZZ = Z[:, :, None] * Z[:, None, :]
-            H_g = (-(D * kc)[:, None, None] * ZZ - D[:, None, None] * (Z[:, :, None] * e[:, None, :] + e[:, :, None] * Z[:, None, :])
-                   + g[:, None, None] * e[:, :, None] * e[:, None, :]) / l2[:, None, None]  # eq. 5.9c
+            H_g = normal_gap_hessian(Z[:, :, None] * Z[:, None, :], Z, e, D, kc, g, 1.0 / l2[:, None, None])
             Kq = ew[:, None, None] * (dg[:, :, None] * dg[:, None, :] + g[:, None, None] * H_g)
             idx = (ldof[:, :, None] * n_c + ldof[:, None, :]).ravel()
             K += np.bincount(idx, weights=Kq.ravel(), minlength=n_c * n_c).reshape(n_c, n_c)
