@@ -110,9 +110,11 @@ def test_a_grid_reset_after_one_failure_is_immediate(monkeypatch):
 
 
 def test_a_probe_costs_one_solve_and_a_full_step_every_predictor(monkeypatch):
-    """A doubling is a probe: where its leading attempt fails it is cut back at once,
-    whereas a step of a length that passed before tries every predictor and then the
-    semi-smooth Newton (theory §7.4, §7.9)."""
+    """A quasi-static doubling is a probe: where its leading attempt fails it is cut back
+    at once, whereas a step of a length that passed before tries every predictor and then
+    the semi-smooth Newton (theory §7.4, §7.9). Under the inertia fallback a doubling
+    tries them all: with probes there the gentle near-void corner μ 0.5, p̄ 2, G_s 0.5
+    kept its dynamic steps short until it stalled at U = 0.817 µm (verification §5b)."""
     cfg = cell(GENTLE).resolve()
     st = Stepper(Model(cfg, top="rigid"), cfg)
     calls = []
@@ -128,15 +130,22 @@ def test_a_probe_costs_one_solve_and_a_full_step_every_predictor(monkeypatch):
     calls.clear()
     assert not st.advance(st.U + base, st.p, True).converged
     assert calls.count("uzawa") >= 3 and calls[-1] == "semismooth"
-    # in the slide: the failed doubling of the scripted stretch is a probe
-    probes = []
-    record = scripted(monkeypatch, lambda U: 0.25 * base, probes)
-    st.set_dynamic(1e-5)
-    st.slide(4 * base, cfg.loading.steps_per_pass)
-    tried = in_bases(record, probes, base)
-    assert tried[:2] == [(1.0, False, False), (0.5, False, False)]  # cut-backs: full steps
-    doublings = [(s, ok, pr) for s, ok, pr in tried[2:] if s > 0.25]
-    assert doublings and all(pr and not ok for s, ok, pr in doublings if s == 0.5)
+    # in the slide: the failed doubling of the scripted stretch is a probe, quasi-statically
+    # only
+    for dynamic in (False, True):
+        st = Stepper(Model(cfg, top="rigid"), cfg)
+        probes = []
+        record = scripted(monkeypatch, lambda U: 0.25 * base, probes)
+        if dynamic:
+            st.set_dynamic(1e-5)
+        st.slide(4 * base, cfg.loading.steps_per_pass)
+        tried = in_bases(record, probes, base)
+        assert tried[:2] == [(1.0, False, False), (0.5, False, False)]  # cut-backs: full steps
+        # a doubling follows a step that passed and was half as long (a cut-back follows
+        # a failure; quasi-statically the base step is also tried again on the grid)
+        doublings = [(s, ok, pr) for (s0, ok0, _), (s, ok, pr) in zip(tried[1:], tried[2:])
+                     if ok0 and s == 2 * s0]
+        assert doublings and all(pr != dynamic and not ok for s, ok, pr in doublings), (dynamic, tried)
 
 
 def test_steps_held_short_by_the_error_control_are_no_crawl(monkeypatch):

@@ -1101,8 +1101,9 @@ class Stepper:
             step = min(L.dU, abs(U_end - self.U), to_grid)
             U_prev = self.U
             # a doubled step tried unclipped is a probe (a clipped one is no test of it),
-            # and so is the base step tried again on the grid
-            probe = (L.grown or L.reset) and step >= L.dU * (1 - 1e-9)
+            # and so is the base step tried again on the grid; under inertia a doubling
+            # tries every predictor (theory §7.4)
+            probe = (L.grown or L.reset) and step >= L.dU * (1 - 1e-9) and not self.dynamic
             L.reset = False
             out = self.advance(self.U + sgn * step, self.p, True, probe=probe)
             crawl = False
