@@ -42,10 +42,11 @@ class SelfContact:
         self.deepest = 0.0  # µm, their most negative gap
 
     def _pairs(self, us):
-        """Each point's position and outward normal, and the ζ of the nearest sampled
-        point of the surface that faces it (NaN where none is within reach)."""
+        """Each point's position, outward normal, basis values and indices, and the ζ of
+        the nearest sampled point of the surface that faces it (NaN where none is within
+        reach)."""
         c = self.contact
-        (a, a1), _, _ = c._slave_curve(self.xi, us, upto=1)
+        (a, a1), (Ma, _), ia = c._slave_curve(self.xi, us, upto=1)
         na = np.stack([-a1[:, 1], a1[:, 0]], 1) / np.hypot(a1[:, 0], a1[:, 1])[:, None]
         s, cs, cs1 = c._samples(us)
         ns = np.stack([-cs1[:, 1], cs1[:, 0]], 1) / np.hypot(cs1[:, 0], cs1[:, 1])[:, None]
@@ -61,14 +62,14 @@ class SelfContact:
             take = dj < best
             best[take] = dj[take]
             zeta[take] = s[j[take]] + k
-        return a, na, zeta
+        return a, na, Ma, ia, zeta
 
     def evaluate(self, u, want_matrix=True):
         """(f, K, energy) of Ψ_s on the contact dofs: f (n_c,), K (n_c, n_c) or None."""
         c = self.contact
         n_c = c.n_c
         _, us = c._surface_dofs(u)
-        a, na, zeta = self._pairs(us)
+        a, na, Ma, ia, zeta = self._pairs(us)
         q = np.flatnonzero(np.isfinite(zeta))
         f = np.zeros(n_c)
         K = np.zeros((n_c, n_c)) if want_matrix else None
@@ -94,7 +95,7 @@ class SelfContact:
         q, g, D, kc, l2 = q[keep], g[keep], D[keep], kc[keep], l2[keep]
         nx, ny, rx, ry = nx[keep], ny[keep], rx[keep], ry[keep]
         c1, c2, M, M1, ib = c1[keep], c2[keep], M[keep], M1[keep], ib[keep]
-        (_, _), (Ma, _), ia = c._slave_curve(self.xi[q], us, upto=1)
+        Ma, ia = Ma[q], ia[q]  # the points' own basis
         ps1 = c.ps1
         nq, L = len(q), 4 * ps1
         # local dofs: the point's slave basis (x, y)..., then its partner's
