@@ -163,7 +163,8 @@ def test_a_collapsing_near_void_says_so():
                                  "loading.pressure": 2.0, "slave.shear_modulus": 0.5}))
     assert not r.converged
     assert "near inversion" in r.status and "in a particle of the master" in r.status, r.status
-    assert "closing cavity" in r.status
+    assert "closing cavity" in r.status and "folds" in r.status
+    assert "solver.cavity_barrier" in r.status  # and what may carry the cell on
     det_f, elsewhere = (float(x) for x in
                         re.search(r"det F = (\S+) .*elsewhere ≥ (\S+)\)", r.status).groups())
     assert det_f < solver_mod.NEAR_INVERSION < 0.5 < elsewhere

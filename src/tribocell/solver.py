@@ -1198,8 +1198,11 @@ class Stepper:
             return ""
         why = "; the last converged state is near inversion: " + c.describe()
         if c.part == "particle":
-            why += (": the particle is collapsing, as a near-void does under this pressure; "
-                    "the model has no contact between the walls of a closing cavity")
+            why += (": the particle is collapsing, as a near-void does under this pressure: its material "
+                    "folds, and the model has no contact between the walls of a closing cavity (a "
+                    "volumetric barrier with a little strain gradient, solver.cavity_barrier = 30 and "
+                    "solver.gradient_regularization = 0.01, carries some such cells on, at a cost in "
+                    "physics: theory §10.2–10.3)")
         return why
 
     def _overhang_clause(self) -> str:
