@@ -44,6 +44,7 @@ RESUMABLE = (
     "solver.projection",  # the saved state is projected anew (theory §5.9)
     "solver.slip_smoothing",  # the rounding acts only within δ of the Coulomb limit (theory eq. 5.5b)
     "solver.self_contact",  # zero while the slave's surface does not fold shut (theory §5.10)
+    "solver.piercing_guard",  # zero while no contact point is deeper than its δ (theory §5.11)
 )
 
 _BOOL_FIELDS = ("sliding", "regularized", "relaxed")

@@ -270,6 +270,11 @@ class Solver(_Model):
     #: of a valley that folds shut under the pressure meet instead of passing through
     #: each other; zero, and the run unchanged, while the surface does not fold shut
     self_contact: bool = True
+    #: δ/h of the piercing guard (theory §5.11), h the master's smallest element: a
+    #: pointwise penalty ½ ε_N ⟨−g − δ⟩² on contact points deeper than δ in the slave,
+    #: which the mortar constraints on the weighted gaps let through between their
+    #: points; 0 (default): off
+    piercing_guard: Annotated[float, Field(ge=0, lt=1)] = 0.0
 
 
 class Config(_Model):

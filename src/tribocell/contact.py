@@ -111,6 +111,9 @@ class ContactEval:
     #: cos²θ, θ the slave surface's inclination at the points (theory eq. 5.4b)
     eps: np.ndarray | None = None
     cos2: np.ndarray | None = None
+    #: the piercing guard (theory §5.11): points it pushes, and its energy (µJ/m)
+    n_guarded: int = 0
+    guard_energy: float = 0.0
 
     @property
     def deepest(self) -> tuple[float, float]:
@@ -141,7 +144,7 @@ class Contact:
 
     def __init__(self, master: BodyMesh, slave: BodyMesh, dof0_master: int, dof0_slave: int,
                  n_points: int, mu: float, eps_n: float, eps_t: float, smoothing: float = 0.0,
-                 penalty_gap: str = "vertical", projection: str = "vertical"):
+                 penalty_gap: str = "vertical", projection: str = "vertical", guard: float = 0.0):
         self.master, self.slave = master, slave
         self.mu, self.eps_n, self.eps_t = mu, eps_n, eps_t
         #: "normal": ε_N scaled per node by cos²θ of the last converged step, a uniform
@@ -174,6 +177,11 @@ class Contact:
         self.n_c = len(cd)
         self.p1 = p + 1
         self.ps1 = slave.bx.degree + 1
+        #: µm, δ of the piercing guard (theory §5.11): a pointwise penalty ½ ε_N ⟨−g − δ⟩²
+        #: on contact points deeper than δ in the slave; 0: off. ``guard`` is δ in the
+        #: master's smallest reference element
+        h_min = min(self.W / master.bx.n_elements, master.map.height / master.by.n_elements)
+        self.guard_depth = guard * h_min
 
     # ------------------------------------------------------------------ state
     #: the smallest factor of ε_N (theory eq. 5.4b): a node over a vertical flank keeps
@@ -489,6 +497,19 @@ class Contact:
         # force: Σ_A m_A (−λ_A ∇g_A + t_A ∇s_A) = Σ_q w_q (−λ(q) ∇g_q + t(q) ∇ζ_q)
         lam_q = np.sum(self.Nm * lam[self.im], axis=1)
         t_q = np.sum(self.Nm * t[self.im], axis=1)
+        guarded, guard_energy = None, 0.0
+        if self.guard_depth > 0.0:
+            # theory §5.11: a point deeper than δ is pushed out by its own penalty, a
+            # pointwise pressure λ_g = ε_N ⟨−g − δ⟩ next to the mortar's λ(q)
+            depth = -gq - self.guard_depth
+            guarded = np.flatnonzero(depth > 0.0)
+            if guarded.size:
+                lam_g = self.eps_n * depth[guarded]
+                guard_energy = 0.5 * float(np.sum(self.w[guarded] * lam_g * depth[guarded]))
+                lam_q = lam_q.copy()
+                lam_q[guarded] += lam_g
+            else:
+                guarded = None
         f = np.bincount(ldof.ravel(), weights=(self.w[:, None] * (-lam_q[:, None] * dg + t_q[:, None] * Y)).ravel(),
                         minlength=self.n_c)
         K = grads = None
@@ -522,9 +543,12 @@ class Contact:
             H_y = il2 * (dax_m_dcx[:, :, None] * Dcx1[:, None, :] + day_m_dcy[:, :, None] * Dcy1[:, None, :]
                          - cdc[:, :, None] * Z[:, None, :] - 2.0 * Y[:, :, None] * cDc[:, None, :])
             Hq = self.w[:, None, None] * (-lam_q[:, None, None] * H_g + t_q[:, None, None] * H_y)
+            if guarded is not None:  # the guard's ε_N w ∇g ⊗ ∇g (its λ_g H_g is in Hq)
+                dgg = dg[guarded]
+                Hq[guarded] += (self.eps_n * self.w[guarded])[:, None, None] * dgg[:, :, None] * dgg[:, None, :]
             hidx = (ldof[:, :, None] * n_c + ldof[:, None, :]).ravel()
             K += np.bincount(hidx, weights=Hq.ravel(), minlength=n_c * n_c).reshape(n_c, n_c)
             grads = {"g": Gg, "s": Gs, "k": Gk, "Y": GY, "t": Gt, "dt_dtr": d_tr, "dt_dlim": d_lim}
         cos2 = np.ones(nA) if normal else nodal(cx1**2 / l2)
         return ContactEval(f, K, lam, t, g_A, s_A, k_A, active, stick, self.m, grads, gq, a[:, 0],
-                           eps_A, cos2)
+                           eps_A, cos2, 0 if guarded is None else guarded.size, guard_energy)

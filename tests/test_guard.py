@@ -1,0 +1,79 @@
+"""The piercing guard (theory §5.11, ``solver.piercing_guard``): a pointwise penalty on
+contact points deeper than δ in the slave. Its force against finite differences of its
+energy, its tangent against finite differences of the force, and exactly nothing while
+every point is shallower than δ."""
+
+import numpy as np
+import pytest
+
+from tribocell.config import Config
+from tribocell.model import Model
+
+#: the default cell, coarse, so that a few contact points sit on the slave's peak
+COARSE = {"master.elements": [12, 24], "slave.elements": [6, 12]}
+
+
+def _models(guard, **over):
+    cfg = Config().with_overrides({**COARSE, **over})
+    return (Model(cfg.resolve()), Model(cfg.with_overrides({"solver.piercing_guard": guard}).resolve()))
+
+
+def _pressed(model, depth):
+    """The master moved down by ``depth`` (µm) and a little sideways, on its whole mesh:
+    its flat surface sinks into the slave's peak."""
+    u = np.zeros(model.n_full)
+    d0, n = model.master.dof0, model.master.mesh.n_cp
+    u[d0 + 2 * np.arange(n)] = 0.01 * depth
+    u[d0 + 2 * np.arange(n) + 1] = -depth
+    return u
+
+
+def _guard_part(off, on, u, want_matrix=True):
+    """(f, K, energy, points pushed) of the guard alone: the model with it minus the one
+    without, on the same contact state."""
+    st = off.contact.initial_state()
+    a = off.contact.evaluate(u, st.copy(), want_matrix)
+    b = on.contact.evaluate(u, st.copy(), want_matrix)
+    K = b.K - a.K if want_matrix else None
+    return b.f - a.f, K, b.guard_energy, b.n_guarded
+
+
+def test_guard_force_and_tangent_match_finite_differences():
+    off, on = _models(0.1)
+    h_el = on.contact.guard_depth / 0.1
+    u = _pressed(on, 0.5 * h_el)
+    f, K, e, n = _guard_part(off, on, u)
+    assert n >= 3 and e > 0  # points on the peak are deeper than δ = 0.1 h
+    cd = on.contact.cdofs
+    rng = np.random.default_rng(5)
+    h = 1e-7
+    for _ in range(4):
+        d = np.zeros(on.n_full)
+        d[cd] = rng.standard_normal(len(cd))
+        fp, _, ep, _ = _guard_part(off, on, u + h * d, False)
+        fm, _, em, _ = _guard_part(off, on, u - h * d, False)
+        assert (ep - em) / (2 * h) == pytest.approx(f @ d[cd], rel=1e-6)
+        Kd = K @ d[cd]
+        assert np.linalg.norm((fp - fm) / (2 * h) - Kd) < 1e-6 * np.linalg.norm(Kd)
+    # it pushes the deep points out: the energy falls along −f
+    e2 = _guard_part(off, on, u - 1e-9 * np.bincount(cd, f, on.n_full), False)[2]
+    assert e2 < e
+
+
+def test_guard_is_nothing_while_every_point_is_shallower_than_its_depth():
+    off, on = _models(0.5)
+    h_el = on.contact.guard_depth / 0.5
+    u = _pressed(on, 0.3 * h_el)
+    st = off.contact.initial_state()
+    a, b = off.contact.evaluate(u, st.copy()), on.contact.evaluate(u, st.copy())
+    assert -a.point_gap.min() > 0.25 * h_el  # the peak is inside the master's surface
+    assert b.n_guarded == 0 and b.guard_energy == 0.0
+    assert np.array_equal(a.f, b.f) and np.array_equal(a.K, b.K)
+    # the same 0.3 h under a guard at 0.1 h acts
+    _, on1 = _models(0.1)
+    assert on1.contact.evaluate(u, st.copy()).n_guarded > 0
+
+
+def test_guard_depth_is_checked():
+    with pytest.raises(ValueError, match="piercing_guard"):
+        Config().with_overrides({"solver.piercing_guard": 1.5}).resolve()
