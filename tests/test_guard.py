@@ -77,3 +77,24 @@ def test_guard_is_nothing_while_every_point_is_shallower_than_its_depth():
 def test_guard_depth_is_checked():
     with pytest.raises(ValueError, match="piercing_guard"):
         Config().with_overrides({"solver.piercing_guard": 1.5}).resolve()
+
+
+def test_the_guard_carries_a_master_too_coarse_for_the_slave_peak(monkeypatch):
+    """The provoked case of tests/test_failures.py: three master elements across the
+    steep default slave, one contact point each, the piercing limit lowered to a quarter
+    element. Without the guard the peak sinks between the mortar supports and the
+    approach stops, pierced 0.0375 µm deep; with the guard at 0.1 h the point on the peak
+    is held near δ and the run completes."""
+    import tribocell.solver as solver_mod
+    from tests.conftest import cell
+    from tribocell.simulate import simulate
+
+    monkeypatch.setattr(solver_mod, "PIERCING", 0.25)
+    coarse = {"master.elements": [4, 3], "slave.elements": [4, 6], "solver.contact_points": 1,
+              "loading.passes": 0.5, "loading.ramp_steps": 4}
+    h = min(1.0 / 3, 0.6 / 4)
+    r = simulate(cell({}, **coarse, **{"solver.piercing_guard": 0.1}))
+    assert r.converged, r.status
+    depth = r["penetration"].max()
+    assert 0.1 * h < depth < 0.15 * h  # pushed by the guard, held within half δ past it
+    assert r.timings.get("n_pierced", 0) == 0  # no state was rejected
