@@ -71,6 +71,25 @@ def model_fd_tangent(model, q, U, st, h=1e-7):
     return J
 
 
+def assert_fd_consistent(evaluate, u, dofs, seed, h=1e-7, n_dirs=4):
+    """``evaluate(u, want_matrix)`` → (f on ``dofs``, K or None, energy): along random
+    directions the force matches central differences of the energy (rel 1e-6) and the
+    tangent those of the force; returns (f, K, energy) at ``u``."""
+    import numpy as np
+
+    f, K, e = evaluate(u, True)
+    rng = np.random.default_rng(seed)
+    for _ in range(n_dirs):
+        d = np.zeros(len(u))
+        d[dofs] = rng.standard_normal(len(dofs))
+        fp, _, ep = evaluate(u + h * d, False)
+        fm, _, em = evaluate(u - h * d, False)
+        assert (ep - em) / (2 * h) == pytest.approx(f @ d[dofs], rel=1e-6)
+        Kd = K @ d[dofs]
+        assert np.linalg.norm((fp - fm) / (2 * h) - Kd) < 1e-6 * np.linalg.norm(Kd)
+    return f, K, e
+
+
 @pytest.fixture
 def make_cell():
     return cell

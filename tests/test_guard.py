@@ -6,6 +6,7 @@ every point is shallower than δ."""
 import numpy as np
 import pytest
 
+from tests.conftest import assert_fd_consistent
 from tribocell.config import Config
 from tribocell.model import Model
 
@@ -42,19 +43,10 @@ def test_guard_force_and_tangent_match_finite_differences():
     off, on = _models(0.1)
     h_el = on.contact.guard_depth / 0.1
     u = _pressed(on, 0.5 * h_el)
-    f, K, e, n = _guard_part(off, on, u)
-    assert n >= 3 and e > 0  # points on the peak are deeper than δ = 0.1 h
+    assert _guard_part(off, on, u, False)[3] >= 3  # points on the peak are deeper than δ = 0.1 h
     cd = on.contact.cdofs
-    rng = np.random.default_rng(5)
-    h = 1e-7
-    for _ in range(4):
-        d = np.zeros(on.n_full)
-        d[cd] = rng.standard_normal(len(cd))
-        fp, _, ep, _ = _guard_part(off, on, u + h * d, False)
-        fm, _, em, _ = _guard_part(off, on, u - h * d, False)
-        assert (ep - em) / (2 * h) == pytest.approx(f @ d[cd], rel=1e-6)
-        Kd = K @ d[cd]
-        assert np.linalg.norm((fp - fm) / (2 * h) - Kd) < 1e-6 * np.linalg.norm(Kd)
+    f, K, e = assert_fd_consistent(lambda v, k: _guard_part(off, on, v, k)[:3], u, cd, seed=5)
+    assert e > 0
     # it pushes the deep points out: the energy falls along −f
     e2 = _guard_part(off, on, u - 1e-9 * np.bincount(cd, f, on.n_full), False)[2]
     assert e2 < e

@@ -6,6 +6,7 @@ that folds shut under the pressure kept from passing through itself."""
 import numpy as np
 import pytest
 
+from tests.conftest import assert_fd_consistent
 from tribocell.config import Config
 from tribocell.model import Model
 from tribocell.selfcontact import SelfContact
@@ -49,19 +50,9 @@ def test_force_and_tangent_match_finite_differences():
     m = _model()
     sc = SelfContact(m.contact, 4, m.eps_n)
     u = _crossed(m)
-    f, K, e = sc.evaluate(u)
+    sc.evaluate(u, False)
     assert sc.n_active >= 4
-    cd = m.contact.cdofs
-    rng = np.random.default_rng(3)
-    h = 1e-7
-    for _ in range(4):
-        d = np.zeros(m.n_full)
-        d[cd] = rng.standard_normal(len(cd))
-        ep, em = sc.evaluate(u + h * d, False)[2], sc.evaluate(u - h * d, False)[2]
-        assert (ep - em) / (2 * h) == pytest.approx(f @ d[cd], rel=1e-6)
-        fp, fm = sc.evaluate(u + h * d, False)[0], sc.evaluate(u - h * d, False)[0]
-        Kd = K @ d[cd]
-        assert np.linalg.norm((fp - fm) / (2 * h) - Kd) < 1e-6 * np.linalg.norm(Kd)
+    _, K, _ = assert_fd_consistent(sc.evaluate, u, m.contact.cdofs, seed=3)
     assert np.abs(K - K.T).max() < 1e-12 * np.abs(K).max()
 
 
