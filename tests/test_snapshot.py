@@ -222,3 +222,36 @@ def test_mp4_animation_or_a_clear_error_without_ffmpeg(ds, tmp_path):
         with pytest.raises(ValueError, match="needs ffmpeg"):
             save_animation(ds, tmp_path / "a.mp4", max_frames=2)
         assert not (tmp_path / "a.mp4").exists()
+
+
+def test_snapshot_of_chosen_steps_zoomed_on_a_point(ds, run_dir, tmp_path, capsys):
+    """``--steps`` draws stored steps by index and ``--zoom X Y HALF`` only the square
+    around (X, Y): what one needs to see how a surface gives way at one place."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    from tribocell.snapshot import _field, draw_cell
+
+    stored = ds["snapshot_step"].values
+    view = view_of(ds)
+    fig = Figure()
+    FigureCanvasAgg(fig)
+    ax = fig.subplots()
+    draw_cell(ax, view, _field(ds, int(stored[-1])), zoom=(5.0, 0.1, 0.75))
+    assert ax.get_xlim() == pytest.approx((4.25, 5.75)) and ax.get_ylim() == pytest.approx((-0.65, 0.85))
+    out = tmp_path / "z.png"
+    chosen = [str(int(stored[1])), str(int(stored[-1]))]
+    assert main(["plot", str(run_dir), "--kind", "snapshot", "--steps", *chosen, "--zoom", "5", "0.1", "0.75",
+                 "--out", str(out)]) == 0
+    assert "2 step(s)" in capsys.readouterr().out
+    assert main(["plot", str(run_dir), "--kind", "snapshot", "--steps", *chosen, "--out", str(tmp_path / "c.png")]) == 0
+    (h, w), (hc, wc) = imread(out).shape[:2], imread(tmp_path / "c.png").shape[:2]
+    assert h / w < 0.95 * hc / wc  # square panels, not the cell's shape (12 µm high, 10 wide)
+    # bad choices are input errors that say what is allowed
+    assert main(["plot", str(run_dir), "--kind", "snapshot", "--steps", str(int(stored.max()) + 5)]) == 1
+    err = capsys.readouterr().err
+    assert "--steps" in err and f"to {int(stored.max())}" in err
+    assert main(["plot", str(run_dir), "--kind", "snapshot", "--zoom", "5", "0", "0"]) == 1
+    assert "--zoom" in capsys.readouterr().err
+    assert main(["plot", str(run_dir), "--kind", "snapshot", "--at", "0.5", "--steps", chosen[0]]) == 1
+    assert "not both" in capsys.readouterr().err

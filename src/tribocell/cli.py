@@ -135,7 +135,8 @@ def _plot_fields(args: argparse.Namespace) -> int:
     try:
         if args.kind == "snapshot":
             out = Path(args.out) if args.out else base / "snapshot.png"
-            out, steps = save_snapshots(ds, out, at=args.at)
+            out, steps = save_snapshots(ds, out, at=args.at, steps=args.steps,
+                                        zoom=None if args.zoom is None else tuple(args.zoom))
         else:
             out = Path(args.out) if args.out else base / "animation.gif"
             out, steps = save_animation(ds, out, max_frames=args.frames)
@@ -334,6 +335,11 @@ def build_parser() -> argparse.ArgumentParser:
     plot.add_argument("--at", type=float, nargs="+", metavar="t/T",
                       help="snapshot: the instants to draw (nearest stored steps; default: max and min MFC "
                            "of the steady part)")
+    plot.add_argument("--steps", type=int, nargs="+", metavar="I",
+                      help="snapshot: the stored steps to draw, by index (instead of --at)")
+    plot.add_argument("--zoom", type=float, nargs=3, metavar=("X", "Y", "HALF"),
+                      help="snapshot: only the square of half-width HALF µm around (X, Y), in the picture's "
+                           "coordinates, the master's surface point by point")
     plot.add_argument("--frames", type=int, default=48, metavar="N",
                       help="animation: at most N frames from the stored sliding steps (default 48)")
     plot.set_defaults(func=_plot)

@@ -178,11 +178,14 @@ def _field(ds, step: int) -> np.ndarray:
 # ------------------------------------------------------------------ drawing
 
 
-def draw_cell(ax, view: CellView, u_full: np.ndarray, *, vmax: float | None = None, title: str = ""):
+def draw_cell(ax, view: CellView, u_full: np.ndarray, *, vmax: float | None = None, title: str = "",
+              zoom: tuple[float, float, float] | None = None):
     """Draw the deformed cell into ``ax``: both bodies coloured by von Mises stress
     (MPa) over one period centred on the master (periodic images fill the window),
     particle outlines (red), the contact surfaces (master white, slave black).
-    Returns the colour mesh (for a colour bar)."""
+    ``zoom`` = (x, y, half): only the square of half-width ``half`` µm around (x, y),
+    in the picture's coordinates, with the master's surface drawn point by point (so
+    that a fold of it shows). Returns the colour mesh (for a colour bar)."""
     W = view.config.cell.width
     m = body_fields(view, "master", u_full)
     s = body_fields(view, "slave", u_full)
@@ -200,10 +203,15 @@ def draw_cell(ax, view: CellView, u_full: np.ndarray, *, vmax: float | None = No
         ax.plot(m["x"][0, :, 0] + k * W - shift, m["x"][0, :, 1], color="w", lw=1.0)
         for outline in outlines:
             ax.plot(outline[:, 0] + k * W - shift, outline[:, 1], color="tab:red", lw=1.2)
-    ax.set_xlim(x0 - shift - 0.02 * W, x0 - shift + 1.02 * W)
-    lo = float(np.nanmin(s["x"][..., 1]))
-    hi = float(np.nanmax(m["x"][..., 1]))
-    ax.set_ylim(lo, hi)
+    if zoom is None:
+        ax.set_xlim(x0 - shift - 0.02 * W, x0 - shift + 1.02 * W)
+        ax.set_ylim(float(np.nanmin(s["x"][..., 1])), float(np.nanmax(m["x"][..., 1])))
+    else:
+        x, y, half = zoom
+        ax.set_xlim(x - half, x + half)
+        ax.set_ylim(y - half, y + half)
+        for k in (-1, 0, 1):
+            ax.plot(m["x"][0, :, 0] + k * W - shift, m["x"][0, :, 1], ".", color="w", ms=2)
     ax.set_aspect("equal")
     ax.set_xlabel("x (µm)")
     ax.set_ylabel("y (µm)")
@@ -242,12 +250,12 @@ def displacement_at(view: CellView, body: str, u_full: np.ndarray, xi, eta) -> n
     return np.einsum("pj,jic,pi->pc", By, U, Bx)
 
 
-def _figure(n_panels: int, view: CellView):
+def _figure(n_panels: int, view: CellView, square: bool = False):
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
 
     cfg = view.config
-    aspect = (cfg.master.height + cfg.slave.height) / cfg.cell.width
+    aspect = 1.0 if square else (cfg.master.height + cfg.slave.height) / cfg.cell.width
     fig = Figure(figsize=(7.2, min(1.5 + 4.6 * aspect * n_panels, 18)), layout="constrained")
     FigureCanvasAgg(fig)
     axes = fig.subplots(n_panels, 1, squeeze=False)[:, 0]
@@ -255,24 +263,35 @@ def _figure(n_panels: int, view: CellView):
 
 
 def _title(ds, step: int) -> str:
-    return (f"t/T = {ds['t_over_T'].values[step]:.3f}, U = {ds['slide'].values[step]:.4g} µm, "
+    return (f"step {step}, t/T = {ds['t_over_T'].values[step]:.3f}, U = {ds['slide'].values[step]:.6g} µm, "
             f"MFC = {ds['mfc'].values[step]:.4g}")
 
 
-def save_snapshots(ds, out: str | Path, at=None, steps=None) -> tuple[Path, list[int]]:
-    """A figure of the deformed cell at ``at`` (t/T values), explicit ``steps``, or by
-    default at the max and min MFC of the steady part; returns (path, steps drawn)."""
+def save_snapshots(ds, out: str | Path, at=None, steps=None, zoom=None) -> tuple[Path, list[int]]:
+    """A figure of the deformed cell at ``at`` (t/T values), explicit ``steps`` (stored
+    step indices), or by default at the max and min MFC of the steady part, the whole
+    cell or the ``zoom`` window of :func:`draw_cell`; returns (path, steps drawn)."""
     if "snapshot_u" not in ds:
         raise ValueError("the result holds no displacement fields: run with solver.store_fields = true")
     view = view_of(ds)
+    if at and steps is not None:
+        raise ValueError("give the instants by --at (t/T) or by --steps (stored step indices), not both")
     if steps is None:
         steps = steps_at(ds, at) if at else default_steps(ds)
+    else:
+        stored = ds["snapshot_step"].values
+        missing = [int(s) for s in steps if int(s) not in stored]
+        if missing:
+            raise ValueError(f"--steps: step(s) {missing} hold no stored field; stored are {len(stored)} steps "
+                             f"from {int(stored.min())} to {int(stored.max())} (solver.snapshot_every)")
+    if zoom is not None and not zoom[2] > 0:
+        raise ValueError(f"--zoom: the half-width must be > 0 µm (got {zoom[2]:g})")
     fields = [_field(ds, s) for s in steps]
     vmax = max(_vmax(view, u) for u in fields)
-    fig, axes = _figure(len(steps), view)
+    fig, axes = _figure(len(steps), view, square=zoom is not None)
     mesh = None
     for ax, step, u in zip(axes, steps, fields):
-        mesh = draw_cell(ax, view, u, vmax=vmax, title=_title(ds, step))
+        mesh = draw_cell(ax, view, u, vmax=vmax, title=_title(ds, step), zoom=zoom)
     fig.colorbar(mesh, ax=list(axes), label="von Mises stress of the Cauchy stress (MPa)", shrink=0.8)
     fig.savefig(out, dpi=150)
     return Path(out), list(steps)
