@@ -177,11 +177,11 @@ class Contact:
         self.n_c = len(cd)
         self.p1 = p + 1
         self.ps1 = slave.bx.degree + 1
+        #: µm, the master's smallest reference element size (width or height)
+        self.h_min = min(self.W / master.bx.n_elements, master.map.height / master.by.n_elements)
         #: µm, δ of the piercing guard (theory §5.11): a pointwise penalty ½ ε_N ⟨−g − δ⟩²
-        #: on contact points deeper than δ in the slave; 0: off. ``guard`` is δ in the
-        #: master's smallest reference element
-        h_min = min(self.W / master.bx.n_elements, master.map.height / master.by.n_elements)
-        self.guard_depth = guard * h_min
+        #: on contact points deeper than δ in the slave; 0: off. ``guard`` is δ in h_min
+        self.guard_depth = guard * self.h_min
 
     # ------------------------------------------------------------------ state
     #: the smallest factor of ε_N (theory eq. 5.4b): a node over a vertical flank keeps
@@ -497,19 +497,12 @@ class Contact:
         # force: Σ_A m_A (−λ_A ∇g_A + t_A ∇s_A) = Σ_q w_q (−λ(q) ∇g_q + t(q) ∇ζ_q)
         lam_q = np.sum(self.Nm * lam[self.im], axis=1)
         t_q = np.sum(self.Nm * t[self.im], axis=1)
-        guarded, guard_energy = None, 0.0
-        if self.guard_depth > 0.0:
-            # theory §5.11: a point deeper than δ is pushed out by its own penalty, a
-            # pointwise pressure λ_g = ε_N ⟨−g − δ⟩ next to the mortar's λ(q)
-            depth = -gq - self.guard_depth
-            guarded = np.flatnonzero(depth > 0.0)
-            if guarded.size:
-                lam_g = self.eps_n * depth[guarded]
-                guard_energy = 0.5 * float(np.sum(self.w[guarded] * lam_g * depth[guarded]))
-                lam_q = lam_q.copy()
-                lam_q[guarded] += lam_g
-            else:
-                guarded = None
+        # theory §5.11: a point deeper than δ is pushed out by its own penalty, a
+        # pointwise pressure λ_g = ε_N ⟨−g − δ⟩ next to the mortar's λ(q)
+        guarded = np.flatnonzero(gq < -self.guard_depth) if self.guard_depth > 0.0 else np.empty(0, np.int64)
+        depth = -gq[guarded] - self.guard_depth
+        lam_q[guarded] += self.eps_n * depth
+        guard_energy = 0.5 * self.eps_n * float(np.sum(self.w[guarded] * depth * depth))
         f = np.bincount(ldof.ravel(), weights=(self.w[:, None] * (-lam_q[:, None] * dg + t_q[:, None] * Y)).ravel(),
                         minlength=self.n_c)
         K = grads = None
@@ -543,7 +536,7 @@ class Contact:
             H_y = il2 * (dax_m_dcx[:, :, None] * Dcx1[:, None, :] + day_m_dcy[:, :, None] * Dcy1[:, None, :]
                          - cdc[:, :, None] * Z[:, None, :] - 2.0 * Y[:, :, None] * cDc[:, None, :])
             Hq = self.w[:, None, None] * (-lam_q[:, None, None] * H_g + t_q[:, None, None] * H_y)
-            if guarded is not None:  # the guard's ε_N w ∇g ⊗ ∇g (its λ_g H_g is in Hq)
+            if guarded.size:  # the guard's ε_N w ∇g ⊗ ∇g (its λ_g H_g is in Hq)
                 dgg = dg[guarded]
                 Hq[guarded] += (self.eps_n * self.w[guarded])[:, None, None] * dgg[:, :, None] * dgg[:, None, :]
             hidx = (ldof[:, :, None] * n_c + ldof[:, None, :]).ravel()
@@ -551,4 +544,4 @@ class Contact:
             grads = {"g": Gg, "s": Gs, "k": Gk, "Y": GY, "t": Gt, "dt_dtr": d_tr, "dt_dlim": d_lim}
         cos2 = np.ones(nA) if normal else nodal(cx1**2 / l2)
         return ContactEval(f, K, lam, t, g_A, s_A, k_A, active, stick, self.m, grads, gq, a[:, 0],
-                           eps_A, cos2, 0 if guarded is None else guarded.size, guard_energy)
+                           eps_A, cos2, guarded.size, guard_energy)

@@ -200,7 +200,8 @@ def draw_cell(ax, view: CellView, u_full: np.ndarray, *, vmax: float | None = No
     outlines = particle_outlines(view, u_full)
     for k in (-1, 0, 1):  # the master is periodic too: its images fill the window
         mesh = ax.pcolormesh(m["x"][..., 0] + k * W - shift, m["x"][..., 1], m["von_mises"], **kw)
-        ax.plot(m["x"][0, :, 0] + k * W - shift, m["x"][0, :, 1], color="w", lw=1.0)
+        ax.plot(m["x"][0, :, 0] + k * W - shift, m["x"][0, :, 1], "-" if zoom is None else ".-", color="w",
+                lw=1.0, ms=2)
         for outline in outlines:
             ax.plot(outline[:, 0] + k * W - shift, outline[:, 1], color="tab:red", lw=1.2)
     if zoom is None:
@@ -210,8 +211,6 @@ def draw_cell(ax, view: CellView, u_full: np.ndarray, *, vmax: float | None = No
         x, y, half = zoom
         ax.set_xlim(x - half, x + half)
         ax.set_ylim(y - half, y + half)
-        for k in (-1, 0, 1):
-            ax.plot(m["x"][0, :, 0] + k * W - shift, m["x"][0, :, 1], ".", color="w", ms=2)
     ax.set_aspect("equal")
     ax.set_xlabel("x (µm)")
     ax.set_ylabel("y (µm)")

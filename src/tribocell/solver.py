@@ -641,8 +641,7 @@ class Stepper:
     @property
     def _h_min(self) -> float:
         """µm, the master's smallest reference element size (width or height)."""
-        mm = self.model.master.mesh
-        return min(mm.map.width / mm.bx.n_elements, mm.map.height / mm.by.n_elements)
+        return self.model.contact.h_min
 
     def switch_model(self, model: Model):
         """Continue on another discretization of the same cell (e.g. traction top)."""
