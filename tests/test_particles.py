@@ -102,6 +102,90 @@ def test_mr_one_reproduces_the_homogeneous_master_bit_for_bit():
     assert not np.array_equal(stiff.evaluate(q, 0.4, 1.0, stiff.initial_state()).R, eh.R)
 
 
+# ------------------------------------------------------------------ graded boundary
+
+GRADED = {"solver.particle_boundary": "graded"}
+
+
+@pytest.mark.parametrize("alpha", [0.1, -1.0, 0.93])  # inside, centred on x = 0 ≡ W, partly wrapped
+def test_graded_particle_area_is_pi_r_squared(alpha):
+    cfg = Config().with_overrides({"master.particle": {"mr": 8.0, "alpha": alpha}, **GRADED}).resolve()
+    ph = master_phase(cfg)
+    r = ph.circles[0].r
+    # r_g² = r² − w²/(2π) makes ∫φ = πr² (eq. 10.7); the quadrature samples a smooth φ
+    np.testing.assert_allclose(ph.area, math.pi * r * r, rtol=1e-8)
+    np.testing.assert_allclose(ph.quadrature_area(_mesh(cfg).wdet), ph.area, rtol=1e-14)
+    assert ph.fraction.min() >= 0.0 and ph.fraction.max() <= 1.0
+    # the profile is smooth across the boundary: many points are graded, the centre is particle
+    assert ((ph.fraction > 0.01) & (ph.fraction < 0.99)).sum() > 200
+    assert ph.fraction.max() > 1.0 - 1e-6
+
+
+def test_graded_alpha_minus_one_and_plus_one_give_the_same_phase():
+    a, b = (master_phase(Config().with_overrides({"master.particle": {"mr": 8.0, "alpha": s}, **GRADED})
+                         .resolve()) for s in (-1.0, 1.0))
+    np.testing.assert_allclose(a.phi, b.phi, rtol=0, atol=1e-12)
+
+
+def test_graded_mr_one_is_the_homogeneous_master_bit_for_bit():
+    base = Config().with_overrides(GRADED)
+    hom = Model(base.resolve())
+    comp = Model(base.with_overrides({"master.particle": {"mr": 1.0, "alpha": 0.3}}).resolve())
+    for name in ("Kq", "Gq", "model"):
+        assert np.array_equal(getattr(hom.master, name), getattr(comp.master, name))
+
+
+@pytest.mark.parametrize("mr", [8.0, 0.1])
+def test_graded_boundary_mixes_by_the_wiener_bound_nearer_the_matrix(mr):
+    """A stiffer particle mixes compliances (Reuss), a softer one moduli (Voigt), eq. 10.8."""
+    cfg = Config().with_overrides({"master.particle": {"mr": mr}, **GRADED}).resolve()
+    ph = master_phase(cfg)
+    G_m, K_m = 0.625, 12 * 0.625
+    K, G, _ = ph.moduli(K_m, G_m, 0)
+    phi = ph.phi[0]
+    G_p = mr * G_m
+    expect = 1.0 / ((1 - phi) / G_m + phi / G_p) if mr > 1 else G_m + phi * (G_p - G_m)
+    np.testing.assert_allclose(G, expect, rtol=1e-13)
+    np.testing.assert_allclose(K, 12 * G, rtol=1e-13)  # K = 12 G in both phases
+    half = np.abs(phi - 0.5) < 0.02
+    assert half.sum() > 10
+    if mr > 1:  # at φ ≈ ½ the Reuss mean (1.1 MPa) lies far below the Voigt one (2.8 MPa)
+        assert np.all(G[half] < 0.5 * (G_m + 0.5 * (G_m + G_p)))
+
+
+def test_graded_boundary_makes_the_response_independent_of_the_position_on_the_mesh():
+    """The periodic slab is translation invariant, so its reaction must not depend on
+    where the particle lies on the elements (tribocell.slab; benchmarks/phase_jitter.py
+    measures the default mesh). Sharp tiles leave a jitter of 3·10⁻³ of F_x on this
+    coarse [12, 24] mesh; a graded boundary two elements wide, 10⁻⁷."""
+    from tribocell.slab import Slab
+
+    slab = Slab(12, 24)
+    xs = 0.5 + np.array([0.0, 0.25, 0.5, 0.75]) / 24  # over one element
+    spread = {}
+    for boundary in ("sharp", "graded"):
+        F = np.array([slab.reaction(slab.phase(boundary, 2.0, 8.0, x), 0.01, -0.01) for x in xs])
+        spread[boundary] = np.ptp(F, axis=0) / np.abs(F.mean(axis=0))
+    assert spread["sharp"][0] > 1e-3  # the check can see the jitter
+    assert np.all(spread["graded"] < 1e-5)
+    # a shift by one whole element changes nothing, in either model (it rolls the mesh)
+    one = [slab.reaction(slab.phase("graded", 2.0, 8.0, x), 0.01, -0.01)[0] for x in (0.5, 0.5 + 1 / 24)]
+    assert one[1] == pytest.approx(one[0], rel=1e-12)
+
+
+def test_graded_boundary_too_wide_for_the_particle_is_rejected_before_the_run():
+    # the gentle cell's particle on a coarse [8, 16] master: w = 2 × 0.75 µm, r = 2.18 µm
+    with pytest.raises(ConfigError, match=r"solver\.particle_boundary_width = 2: a graded boundary 1\.5 µm"
+                                          r".*radii above 3\.06 µm.*master\.particle has 2\.19 µm"):
+        cell(GENTLE, master__particle=GENTLE_PARTICLE, master__elements=[8, 16],
+             solver__particle_boundary="graded")
+    cell(GENTLE, master__particle=GENTLE_PARTICLE, master__elements=[18, 36], solver__particle_boundary="graded")
+    with pytest.raises(ConfigError, match="particle_boundary"):
+        Config().with_overrides({"solver.particle_boundary": "smooth"})
+    with pytest.raises(ConfigError, match="particle_boundary_width"):
+        Config().with_overrides({"solver.particle_boundary_width": 10.0})
+
+
 def test_phase_and_energy_vary_smoothly_with_alpha():
     """Bulk energy of a fixed smooth displacement at 73 positions 1/36 apart: no jumps.
 
@@ -212,9 +296,13 @@ def test_alpha_minus_one_and_plus_one_give_the_same_signal():
     np.testing.assert_allclose(a["normal_disp"], b["normal_disp"], rtol=0, atol=1e-8 * 6.0)
 
 
-def test_frictionless_cell_with_particle_has_zero_period_mean():
-    """μ = 0: conservative, so ∫ F_x dU over one period vanishes (SPEC §6)."""
-    r = simulate(cell(GENTLE, master__particle=GENTLE_PARTICLE, interface__mu=0.0, loading__passes=1.0))
+@pytest.mark.parametrize("boundary", [{}, {"solver__particle_boundary": "graded",
+                                           "solver__particle_boundary_width": 1.0}])
+def test_frictionless_cell_with_particle_has_zero_period_mean(boundary):
+    """μ = 0: conservative, so ∫ F_x dU over one period vanishes (SPEC §6), with the
+    sharp tiles and with a graded boundary (one element wide on this coarse mesh)."""
+    r = simulate(cell(GENTLE, master__particle=GENTLE_PARTICLE, interface__mu=0.0, loading__passes=1.0,
+                      **boundary))
     assert r.converged
     start = np.flatnonzero(r.sliding)[0] - 1  # the end of the pressure ramp: U = 0
     t, mfc = r["t_over_T"][start:], r["mfc"][start:]

@@ -275,6 +275,13 @@ class Solver(_Model):
     #: which the mortar constraints on the weighted gaps let through between their
     #: points; 0 (default): off
     piercing_guard: Annotated[float, Field(ge=0, lt=1)] = 0.0
+    #: how the particles' boundary enters the master's quadrature (theory §10): "sharp",
+    #: the exact fraction of each quadrature tile inside the circle; "graded", a smooth
+    #: profile solver.particle_boundary_width elements wide, sampled at the points, so
+    #: that AFC and P2P vary smoothly with the particle's position on the mesh
+    particle_boundary: Literal["sharp", "graded"] = "sharp"
+    #: w/h of a graded boundary, h the master's larger element size (width or height)
+    particle_boundary_width: Annotated[float, Field(ge=0.5, le=6)] = 2.0
 
 
 class Config(_Model):
@@ -291,9 +298,30 @@ class Config(_Model):
     @model_validator(mode="after")
     def _geometry_fits(self) -> Config:
         problems = _particle_problems(self.master, self.cell.width)
+        if self.solver.particle_boundary == "graded" and not problems:
+            problems = _graded_problems(self)
         if problems:
             raise ValueError("\n".join(problems))
         return self
+
+    def elements_of(self, name: str) -> tuple[int, int]:
+        """[vertical, horizontal] elements of body ``name`` ("slave" or "master"): as
+        given, or scaled from the reference mesh so that the element size stays (see
+        :meth:`resolve`)."""
+        body = getattr(self, name)
+        if body.elements is not None:
+            return tuple(body.elements)
+        nv0, nh0 = DEFAULT_ELEMENTS[name]
+        return (max(1, _round_half_up(nv0 * body.height / REFERENCE_HEIGHT)),
+                max(1, _round_half_up(nh0 * self.cell.width / REFERENCE_WIDTH)))
+
+    @property
+    def boundary_width(self) -> float:
+        """µm, the width w of a graded particle boundary (theory eq. 10.7):
+        ``solver.particle_boundary_width`` × the master's larger reference element size
+        (W/n_x or H/n_y)."""
+        ny, nx = self.elements_of("master")
+        return self.solver.particle_boundary_width * max(self.cell.width / nx, self.master.height / ny)
 
     @property
     def period(self) -> float:
@@ -315,15 +343,8 @@ class Config(_Model):
         Idempotent: resolving a resolved config changes nothing.
         """
         data = self.model_dump()
-        width = self.cell.width
         for name in ("slave", "master"):
-            body = data[name]
-            if body["elements"] is None:
-                nv0, nh0 = DEFAULT_ELEMENTS[name]
-                body["elements"] = (
-                    max(1, _round_half_up(nv0 * body["height"] / REFERENCE_HEIGHT)),
-                    max(1, _round_half_up(nh0 * width / REFERENCE_WIDTH)),
-                )
+            data[name]["elements"] = self.elements_of(name)
         if data["loading"]["steps_per_pass"] is None:
             data["loading"]["steps_per_pass"] = self.solver.steps_per_pass
         master = data["master"]
@@ -418,6 +439,31 @@ def _particle_problems(master: Master, width: float) -> list[str]:
                     f"{ka} and {kb} overlap (periodically in x): their centres are {dist:.4g} µm"
                     f" apart, they need more than ra + rb = {ra + rb:.4g} µm; move {kb}.alpha"
                     f" (x = W/2 (1 + alpha), allowed −1 ≤ alpha ≤ 1) or {kb}.shift, or make them smaller")
+    return problems
+
+
+def graded_min_radius(w: float) -> float:
+    """µm, the smallest particle radius a graded boundary of width ``w`` allows: its
+    shrunk radius r_g = √(r² − w²/(2π)) (theory eq. 10.7) at least 2 w, so that the
+    particle keeps a core of its own material."""
+    return math.sqrt(4.0 * w * w + w * w / (2.0 * math.pi))
+
+
+def _graded_problems(cfg: Config) -> list[str]:
+    """A graded boundary must be narrower than the particles it grades."""
+    w = cfg.boundary_width
+    problems = []
+    many = cfg.master.particle is None
+    for i, p in enumerate(cfg.master.all_particles):
+        r = p.radius_in(cfg.cell.width, cfg.master.height)
+        if r <= graded_min_radius(w):
+            key = f"master.particles[{i}]" if many else "master.particle"
+            problems.append(
+                f"solver.particle_boundary_width = {cfg.solver.particle_boundary_width:g}: a graded boundary"
+                f" {w:.3g} µm wide (that many times the master's larger element size,"
+                f" {w / cfg.solver.particle_boundary_width:.3g} µm) needs particle radii above"
+                f" {graded_min_radius(w):.3g} µm (about 2 widths), {key} has {r:.3g} µm: use"
+                " solver.particle_boundary = \"sharp\", a smaller width (allowed 0.5–6), or a finer master")
     return problems
 
 

@@ -31,7 +31,9 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+from scipy.special import erfc
 
+from .config import graded_min_radius
 from .materials import MODELS
 
 #: Gauss points on each smooth piece of the θ-integral (the pieces are short)
@@ -60,6 +62,9 @@ class Phase:
     phi: np.ndarray  # (n_circles, n_el, n_q) fraction of each quadrature tile inside circle c
     area: np.ndarray  # (n_circles,) µm², exact particle area inside the master (integrated)
     tile_area: np.ndarray  # (n_el, n_q) µm², physical area of each tile
+    #: True: φ is a graded boundary sampled at the points (:func:`graded_phase`), not
+    #: the tiles' exact fractions of the sharp circle
+    graded: bool = False
 
     @property
     def fraction(self) -> np.ndarray:
@@ -80,13 +85,28 @@ class Phase:
         return np.einsum("ceq,eq->c", self.phi, wdet)
 
     def moduli(self, K_m: float, G_m: float, model_m: int):
-        """(Kq, Gq, model_q) arrays of shape (n_el, n_q); MR = 1 gives K_m, G_m exactly."""
+        """(Kq, Gq, model_q) arrays of shape (n_el, n_q); MR = 1 gives K_m, G_m exactly.
+
+        Sharp tiles mix the moduli arithmetically (the exact tile integral for a uniform
+        F). A graded boundary (:func:`graded_phase`) mixes by the Wiener bound nearer
+        the matrix: the moduli for a particle softer than the matrix, the compliances
+        for a stiffer one (theory §10, eq. 10.8)."""
         shape = self.phi.shape[1:]
         Kq = np.full(shape, K_m)
         Gq = np.full(shape, G_m)
+        stiff = []
         for c, phi in zip(self.circles, self.phi):
+            if self.graded and c.shear_modulus > G_m:
+                stiff.append((c, phi))
+                continue
             Kq += phi * (c.bulk_modulus - K_m)
             Gq += phi * (c.shear_modulus - G_m)
+        if stiff:
+            Kc, Gc = 1.0 / Kq, 1.0 / Gq
+            for c, phi in stiff:
+                Kc += phi * (1.0 / c.bulk_modulus - 1.0 / K_m)
+                Gc += phi * (1.0 / c.shear_modulus - 1.0 / G_m)
+            Kq, Gq = 1.0 / Kc, 1.0 / Gc
         model_q = np.full(shape, model_m, np.int64)
         if any(c.model != model_m for c in self.circles):
             weights = np.concatenate([(1.0 - self.fraction)[None], self.phi])
@@ -218,15 +238,59 @@ def build_phase(circles: list[Circle], bmap, elements: tuple[int, int], n_gauss:
     return Phase(list(circles), phi, np.array(areas), _to_quadrature(area_t, nx, ny, n_gauss))
 
 
-def master_phase(cfg, master_map=None, n_gauss: int | None = None) -> Phase:
-    """The Phase of a resolved config's particles on its master mesh."""
+def graded_profile(s: np.ndarray) -> np.ndarray:
+    """S(s) = ½ erfc(√π s): the phase at s widths outside the boundary (S(0) = ½, slope
+    −1 there, S(s) + S(−s) = 1; theory eq. 10.7)."""
+    return 0.5 * erfc(np.sqrt(np.pi) * s)
+
+
+def graded_phase(circles: list[Circle], mesh, width: float) -> Phase:
+    """Particle fractions of a graded boundary of width ``width`` (µm) at the master's
+    quadrature points (theory §10, eq. 10.7): φ = S((ρ − r_g)/w), ρ the distance to the
+    centre (nearest periodic image), with r_g² = r² − w²/(2π), so that ∫φ dA = πr²
+    for a particle clear of the master's boundary.
+
+    φ is a smooth function of the position, so the quadrature samples it, and the
+    response depends on the particle's position on the mesh only through the
+    B-splines' approximation of a boundary layer w wide, which falls off exponentially
+    in w/h (docs/verification.md §6, benchmarks/phase_jitter.py)."""
+    W = mesh.map.width
+    X = mesh.Xq
+    phis = []
+    for c in circles:
+        if not c.r > graded_min_radius(width):
+            raise ValueError(f"a graded boundary {width:.3g} µm wide needs particle radii above "
+                             f"{graded_min_radius(width):.3g} µm; this particle's is {c.r:.3g} µm "
+                             "(solver.particle_boundary_width)")
+        r2 = c.r * c.r - width * width / (2.0 * np.pi)
+        rg = np.sqrt(r2)
+        phi = np.zeros(X.shape[:2])
+        for k in (-1, 0, 1):  # periodic images
+            rho = np.hypot(X[..., 0] - (c.x + k * W), X[..., 1] - c.y)
+            phi += graded_profile((rho - rg) / width)
+        phis.append(np.clip(phi, 0.0, 1.0))
+    phi = np.array(phis)
+    area = np.einsum("ceq,eq->c", phi, mesh.wdet)
+    return Phase(list(circles), phi, area, mesh.wdet.copy(), graded=True)
+
+
+def master_phase(cfg, master_map=None, n_gauss: int | None = None, mesh=None) -> Phase:
+    """The Phase of a resolved config's particles on its master mesh (``mesh``: that
+    mesh, where the caller has it; a graded boundary needs its quadrature points)."""
     if master_map is None:
         from .model import body_maps
 
-        master_map = body_maps(cfg)[1]
+        master_map = mesh.map if mesh is not None else body_maps(cfg)[1]
     if n_gauss is None:
         n_gauss = cfg.solver.degree + 1  # as Model builds the master mesh
-    return build_phase(particle_circles(cfg, master_map), master_map, tuple(cfg.master.elements), n_gauss)
+    circles = particle_circles(cfg, master_map)
+    if cfg.solver.particle_boundary == "graded":
+        if mesh is None:
+            from .geometry import build_mesh
+
+            mesh = build_mesh(master_map, tuple(cfg.master.elements), cfg.solver.degree, n_gauss)
+        return graded_phase(circles, mesh, cfg.boundary_width)
+    return build_phase(circles, master_map, tuple(cfg.master.elements), n_gauss)
 
 
 def phase_fn(cfg):
@@ -237,7 +301,7 @@ def phase_fn(cfg):
 
     def fn(mesh):
         n_gauss = math.isqrt(mesh.wdet.shape[1])
-        ph = master_phase(cfg, mesh.map, n_gauss)
+        ph = master_phase(cfg, mesh.map, n_gauss, mesh)
         return (*ph.moduli(m.bulk_ratio * m.shear_modulus, m.shear_modulus, MODELS[m.material]), ph.fraction,
                 ph.softness(m.shear_modulus))
 
