@@ -173,6 +173,19 @@ def test_graded_boundary_makes_the_response_independent_of_the_position_on_the_m
     assert one[1] == pytest.approx(one[0], rel=1e-12)
 
 
+def test_pictures_of_a_graded_particle_use_its_graded_moduli():
+    """The snapshot's stress takes the moduli the model solved with (eq. 10.7–10.8)."""
+    from tribocell.snapshot import _moduli, cell_view
+
+    for mr in (8.0, 0.1):
+        cfg = Config().with_overrides({"master.particle": {"mr": mr, "alpha": 0.3}, **GRADED}).resolve()
+        m = Model(cfg)
+        K, G, model, particle = _moduli(cell_view(cfg), "master", m.master.mesh.Xq)
+        np.testing.assert_allclose(G, m.master.Gq, rtol=1e-14)
+        np.testing.assert_allclose(K, m.master.Kq, rtol=1e-14)
+        assert np.array_equal(particle >= 0, m.particle_fraction >= 0.5)
+
+
 def test_graded_boundary_too_wide_for_the_particle_is_rejected_before_the_run():
     # the gentle cell's particle on a coarse [8, 16] master: w = 2 × 0.75 µm, r = 2.18 µm
     with pytest.raises(ConfigError, match=r"solver\.particle_boundary_width = 2: a graded boundary 1\.5 µm"

@@ -91,28 +91,8 @@ class Phase:
         F). A graded boundary (:func:`graded_phase`) mixes by the Wiener bound nearer
         the matrix: the moduli for a particle softer than the matrix, the compliances
         for a stiffer one (theory §10, eq. 10.8)."""
-        shape = self.phi.shape[1:]
-        Kq = np.full(shape, K_m)
-        Gq = np.full(shape, G_m)
-        stiff = []
-        for c, phi in zip(self.circles, self.phi):
-            if self.graded and c.shear_modulus > G_m:
-                stiff.append((c, phi))
-                continue
-            Kq += phi * (c.bulk_modulus - K_m)
-            Gq += phi * (c.shear_modulus - G_m)
-        if stiff:
-            Kc, Gc = 1.0 / Kq, 1.0 / Gq
-            for c, phi in stiff:
-                Kc += phi * (1.0 / c.bulk_modulus - 1.0 / K_m)
-                Gc += phi * (1.0 / c.shear_modulus - 1.0 / G_m)
-            Kq, Gq = 1.0 / Kc, 1.0 / Gc
-        model_q = np.full(shape, model_m, np.int64)
-        if any(c.model != model_m for c in self.circles):
-            weights = np.concatenate([(1.0 - self.fraction)[None], self.phi])
-            ids = np.array([model_m] + [c.model for c in self.circles], np.int64)
-            model_q = ids[np.argmax(weights, axis=0)]
-        return Kq, Gq, model_q
+        Kq, Gq = mixed_moduli(self.circles, self.phi, K_m, G_m, self.graded)
+        return Kq, Gq, mixed_models(self.circles, self.phi, model_m)
 
 
 def particle_circles(cfg, master_map) -> list[Circle]:
@@ -238,6 +218,58 @@ def build_phase(circles: list[Circle], bmap, elements: tuple[int, int], n_gauss:
     return Phase(list(circles), phi, np.array(areas), _to_quadrature(area_t, nx, ny, n_gauss))
 
 
+def mixed_moduli(circles, phi: np.ndarray, K_m: float, G_m: float, graded: bool):
+    """(K, G) where the particles ``circles`` have the fractions ``phi`` (n_circles, ...):
+    arithmetic mixing (eq. 10.4), or with ``graded`` the Wiener bound nearer the
+    matrix (eq. 10.8): the softer particles' terms in the moduli, then the stiffer
+    ones' in the compliances."""
+    K = np.full(phi.shape[1:], K_m)
+    G = np.full(phi.shape[1:], G_m)
+    stiff = []
+    for c, f in zip(circles, phi):
+        if graded and c.shear_modulus > G_m:
+            stiff.append((c, f))
+            continue
+        K += f * (c.bulk_modulus - K_m)
+        G += f * (c.shear_modulus - G_m)
+    if stiff:
+        Kc, Gc = 1.0 / K, 1.0 / G
+        for c, f in stiff:
+            Kc += f * (1.0 / c.bulk_modulus - 1.0 / K_m)
+            Gc += f * (1.0 / c.shear_modulus - 1.0 / G_m)
+        K, G = 1.0 / Kc, 1.0 / Gc
+    return K, G
+
+
+def mixed_models(circles, phi: np.ndarray, model_m: int) -> np.ndarray:
+    """Material ids where the particles have the fractions ``phi``: the model of the
+    largest phase (the matrix's, ``model_m``, where every particle has its model)."""
+    model = np.full(phi.shape[1:], model_m, np.int64)
+    if any(c.model != model_m for c in circles):
+        weights = np.concatenate([(1.0 - phi.sum(axis=0))[None], phi])
+        ids = np.array([model_m] + [c.model for c in circles], np.int64)
+        model = ids[np.argmax(weights, axis=0)]
+    return model
+
+
+def graded_fractions(circles, X: np.ndarray, W: float, width: float) -> np.ndarray:
+    """(n_circles, ...) the graded phase of eq. 10.7 at the reference points X (..., 2),
+    summed over the periodic images (W the cell width, ``width`` w in µm)."""
+    out = []
+    for c in circles:
+        if not c.r > graded_min_radius(width):
+            raise ValueError(f"a graded boundary {width:.3g} µm wide needs particle radii above "
+                             f"{graded_min_radius(width):.3g} µm; this particle's is {c.r:.3g} µm "
+                             "(solver.particle_boundary_width)")
+        rg = np.sqrt(c.r * c.r - width * width / (2.0 * np.pi))
+        phi = np.zeros(X.shape[:-1])
+        for k in (-1, 0, 1):  # periodic images
+            rho = np.hypot(X[..., 0] - (c.x + k * W), X[..., 1] - c.y)
+            phi += graded_profile((rho - rg) / width)
+        out.append(np.clip(phi, 0.0, 1.0))
+    return np.array(out)
+
+
 def graded_profile(s: np.ndarray) -> np.ndarray:
     """S(s) = ½ erfc(√π s): the phase at s widths outside the boundary (S(0) = ½, slope
     −1 there, S(s) + S(−s) = 1; theory eq. 10.7)."""
@@ -247,29 +279,15 @@ def graded_profile(s: np.ndarray) -> np.ndarray:
 def graded_phase(circles: list[Circle], mesh, width: float) -> Phase:
     """Particle fractions of a graded boundary of width ``width`` (µm) at the master's
     quadrature points (theory §10, eq. 10.7): φ = S((ρ − r_g)/w), ρ the distance to the
-    centre (nearest periodic image), with r_g² = r² − w²/(2π), so that ∫φ dA = πr²
-    for a particle clear of the master's boundary.
+    centre, summed over the periodic images, with r_g² = r² − w²/(2π), so that
+    ∫φ dA = πr² for a particle whose band (about 3 w beyond r) clears the master's
+    boundary.
 
     φ is a smooth function of the position, so the quadrature samples it, and the
     response depends on the particle's position on the mesh only through the
     B-splines' approximation of a boundary layer w wide, which falls off exponentially
     in w/h (docs/verification.md §6, benchmarks/phase_jitter.py)."""
-    W = mesh.map.width
-    X = mesh.Xq
-    phis = []
-    for c in circles:
-        if not c.r > graded_min_radius(width):
-            raise ValueError(f"a graded boundary {width:.3g} µm wide needs particle radii above "
-                             f"{graded_min_radius(width):.3g} µm; this particle's is {c.r:.3g} µm "
-                             "(solver.particle_boundary_width)")
-        r2 = c.r * c.r - width * width / (2.0 * np.pi)
-        rg = np.sqrt(r2)
-        phi = np.zeros(X.shape[:2])
-        for k in (-1, 0, 1):  # periodic images
-            rho = np.hypot(X[..., 0] - (c.x + k * W), X[..., 1] - c.y)
-            phi += graded_profile((rho - rg) / width)
-        phis.append(np.clip(phi, 0.0, 1.0))
-    phi = np.array(phis)
+    phi = graded_fractions(circles, mesh.Xq, mesh.map.width, width)
     area = np.einsum("ceq,eq->c", phi, mesh.wdet)
     return Phase(list(circles), phi, area, mesh.wdet.copy(), graded=True)
 

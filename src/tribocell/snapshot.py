@@ -107,7 +107,15 @@ def _moduli(view: CellView, body: str, X: np.ndarray):
     G = np.full(shape, b.shear_modulus)
     model = np.full(shape, MODELS[b.material])
     particle = np.full(shape, -1)
-    if body == "master":
+    if body == "master" and view.circles and cfg.solver.particle_boundary == "graded":
+        # the graded boundary's moduli at the picture's points (theory eq. 10.7–10.8)
+        from .phase import graded_fractions, mixed_models, mixed_moduli
+
+        phi = graded_fractions(view.circles, X, cfg.cell.width, cfg.boundary_width)
+        K, G = mixed_moduli(view.circles, phi, K.flat[0], G.flat[0], True)
+        model = mixed_models(view.circles, phi, MODELS[b.material])
+        particle = np.where(phi.max(axis=0) >= 0.5, np.argmax(phi, axis=0), -1)
+    elif body == "master":
         W = cfg.cell.width
         for k, c in enumerate(view.circles):
             dx = X[..., 0] - c.x
