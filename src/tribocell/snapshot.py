@@ -112,7 +112,7 @@ def _moduli(view: CellView, body: str, X: np.ndarray):
         from .phase import graded_fractions, mixed_models, mixed_moduli
 
         phi = graded_fractions(view.circles, X, cfg.cell.width, cfg.boundary_width)
-        K, G = mixed_moduli(view.circles, phi, K.flat[0], G.flat[0], True)
+        K, G = mixed_moduli(view.circles, phi, b.bulk_ratio * b.shear_modulus, b.shear_modulus, True)
         model = mixed_models(view.circles, phi, MODELS[b.material])
         particle = np.where(phi.max(axis=0) >= 0.5, np.argmax(phi, axis=0), -1)
     elif body == "master":
