@@ -320,8 +320,8 @@ class Config(_Model):
         """µm, the width w of a graded particle boundary (theory eq. 10.7):
         ``solver.particle_boundary_width`` × the master's larger reference element size
         (W/n_x or H/n_y)."""
-        ny, nx = self.elements_of("master")
-        return self.solver.particle_boundary_width * max(self.cell.width / nx, self.master.height / ny)
+        return graded_width(self.solver.particle_boundary_width, self.cell.width, self.master.height,
+                            self.elements_of("master"))
 
     @property
     def period(self) -> float:
@@ -440,6 +440,13 @@ def _particle_problems(master: Master, width: float) -> list[str]:
                     f" apart, they need more than ra + rb = {ra + rb:.4g} µm; move {kb}.alpha"
                     f" (x = W/2 (1 + alpha), allowed −1 ≤ alpha ≤ 1) or {kb}.shift, or make them smaller")
     return problems
+
+
+def graded_width(factor: float, width: float, height: float, elements) -> float:
+    """µm, w = ``factor`` × the larger reference element size, max(W/n_x, H/n_y), of a
+    master ``width`` × ``height`` on ``elements`` = [n_y, n_x] (theory eq. 10.7)."""
+    ny, nx = elements
+    return factor * max(width / nx, height / ny)
 
 
 def graded_min_radius(w: float) -> float:

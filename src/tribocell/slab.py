@@ -14,6 +14,7 @@ import numpy as np
 import scipy.sparse as sp
 
 from .bulk import assemble_bulk
+from .config import graded_width
 from .geometry import BodyMap, build_mesh
 from .linsolve import LinearSolver
 from .materials import MODELS
@@ -62,8 +63,7 @@ class Slab:
         circle = Circle(xc, Y_C, self.radius, mr * G_M, BULK_RATIO * mr * G_M, MODELS["ogden_type"])
         if boundary == "sharp":
             return build_phase([circle], self.map, self.elements, DEGREE + 1)
-        h = max(W / self.elements[1], H / self.elements[0])
-        return graded_phase([circle], self.mesh, width * h)
+        return graded_phase([circle], self.mesh, graded_width(width, W, H, self.elements))
 
     def reaction(self, phase, ux: float, uy: float) -> tuple[float, float]:
         """(F_x, F_y) on the top row, N/m (MPa·µm), at equilibrium."""
