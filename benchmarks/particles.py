@@ -141,7 +141,8 @@ def default_cell(kind: str, workdir: Path, meshes) -> None:
         s = summarize(r)
         u, mfc = np.asarray(r["slide"]), np.asarray(r["mfc"])
         # time averages over each pass (the steps are uneven), as the AFC
-        means = [afc_of(u, mfc, r.sliding & (u >= k - 1e-9) & (u <= k + 1 + 1e-9)) for k in (1.0, 2.0)]
+        means = [afc_of(u, mfc, r.sliding & (u >= k - 1e-9) & (u <= k + 1 + 1e-9), k, r.sliding, k + 1)
+                 for k in (1.0, 2.0)]
         afc, p2p = s["afc"], s["p2p"]
         print(f"| {list(mesh)} | {master_dofs(mesh)} | {r.status[:60]} | {u.max():.4f} "
               f"| {r.n_steps} ({int(np.asarray(r['regularized']).sum())}) | {int(np.asarray(r['newton_iterations']).sum())} "
@@ -192,7 +193,9 @@ def default_alpha(ks, workdir: Path, passes: float, mesh=(45, 81), figure: Path 
         w = r.sliding & (u >= over - 1.0 - 1e-9) & (u <= over + 1e-9)
         ok = r.converged or u.max() >= over - 1e-9
         nan = float("nan")
-        a, p = (afc_of(t, mfc, w), p2p_of(mfc, w, t)) if ok else (nan, nan)
+        # over whole passes, interpolated at the ends: the steps fall on the knots, which
+        # follow the particle (theory §10), not on U = 1, 2
+        a, p = (afc_of(t, mfc, w, over - 1.0, r.sliding, float(over)), p2p_of(mfc, w, t)) if ok else (nan, nan)
         hi, lo = (mfc[w].max(), mfc[w].min()) if ok and w.any() else (nan, nan)  # of the samples
         phase = (nh * alpha / 2) % 1.0
         print(f"| {k} | {alpha:.5f} | {phase:.3f} | {r.status[:60]} "

@@ -261,3 +261,31 @@ def test_a_run_held_by_its_error_control_resumes_as_it_would_have_gone_on(tmp_pa
     resumed = simulate(resume=path)
     assert resumed.converged
     assert_same_run(resumed.steps, ref)
+
+
+def test_a_checkpoint_from_before_the_knots_followed_the_particle_keeps_its_mesh(tmp_path):
+    """A checkpoint written before solver.mesh_follows_particle (no "mesh_shift" in its
+    metadata) holds a state on knots at x = 0, h, 2h, …: it reads back with the option
+    off, and resuming it with the option on is refused naming the key, instead of
+    carrying the state onto moved knots."""
+    cfg = cell(GENTLE, master__particle={"mr": 8.0, "shift": 2.7, "vf": 0.25, "alpha": 0.05},
+               loading__passes=0.25)
+    path = tmp_path / CHECKPOINT_FILE
+    assert simulate(cfg, checkpoint=path).converged
+    ck = load_checkpoint(path)
+    assert ck.meta["mesh_shift"] == pytest.approx(cfg.resolve().mesh_shift) and ck.meta["mesh_shift"] != 0.0
+    assert ck.config.solver.mesh_follows_particle
+    ck.check(cfg.with_overrides({"loading.passes": 0.5}))  # the same knots: may go on
+
+    with np.load(path) as z:  # the same checkpoint as an earlier version wrote it
+        arrays = {k: z[k] for k in z.files}
+    meta = json.loads(arrays.pop("meta").tobytes().decode())
+    del meta["mesh_shift"]
+    arrays["meta"] = np.frombuffer(json.dumps(meta).encode(), dtype=np.uint8)
+    old = tmp_path / "old.npz"
+    np.savez(old, **arrays)
+    ck_old = load_checkpoint(old)
+    assert not ck_old.config.solver.mesh_follows_particle and ck_old.config.resolve().mesh_shift == 0.0
+    with pytest.raises(ConfigError, match="solver.mesh_follows_particle"):
+        ck_old.check(cfg.with_overrides({"loading.passes": 0.5}))
+    ck_old.check(cfg.with_overrides({"loading.passes": 0.5, "solver.mesh_follows_particle": False}))

@@ -52,7 +52,9 @@ def test_particle_area_is_pi_r_squared(over, tol):
 
 
 def test_wrapped_particle_appears_on_both_sides():
-    cfg = Config().with_overrides({"master.particle": {"mr": 8.0, "alpha": -1.0}}).resolve()
+    # on knots at x = 0, h, 2h, …: the circle centred on x = 0 ≡ W is split by the mesh's ends
+    cfg = Config().with_overrides({"master.particle": {"mr": 8.0, "alpha": -1.0},
+                                   "solver.mesh_follows_particle": False}).resolve()
     ph = master_phase(cfg)
     x = _mesh(cfg).Xq[..., 0]
     left = np.sum(ph.fraction * ph.tile_area * (x < 0.5))
@@ -70,8 +72,9 @@ def test_alpha_minus_one_and_plus_one_give_the_same_phase():
 def test_moving_the_particle_by_whole_elements_rolls_its_phase():
     """On a flat master a shift of α by 2m/NH (m elements) moves the phase field by m
     element columns and changes nothing else: AFC and P2P then depend on α only through
-    NH·α/2 mod 1 (benchmarks/particles.py --default-alpha scans one element on it)."""
-    base = Config().with_overrides({"master.particle": {"mr": 8.0, "alpha": 0.1}}).resolve()
+    NH·α/2 mod 1 on knots that stay at x = 0, h, 2h, … (solver.mesh_follows_particle = false)."""
+    base = Config().with_overrides({"master.particle": {"mr": 8.0, "alpha": 0.1},
+                                    "solver.mesh_follows_particle": False}).resolve()
     ny, nx = base.master.elements
     a = master_phase(base)
     for m in (1, 3, -7):
@@ -82,6 +85,34 @@ def test_moving_the_particle_by_whole_elements_rolls_its_phase():
     # a shift by part of an element is not a roll: the cut tiles change
     c = master_phase(base.with_overrides({"master.particle.alpha": 0.1 + 1 / nx}).resolve())
     assert np.abs(c.phi - np.roll(a.phi.reshape(1, ny, nx, -1), 1, axis=2).reshape(a.phi.shape)).max() > 0.1
+
+
+@pytest.mark.parametrize("boundary", ["sharp", "graded"])
+def test_knots_that_follow_the_particle_roll_its_phase_for_every_alpha(boundary):
+    """solver.mesh_follows_particle (the default, theory §10): the knots move with the
+    particle's displacement from α = 0 modulo one element, so at every α, by part of an
+    element too and wrapped across x = 0 ≡ W, the particle lies on the elements as at
+    α = 0: its phase is the α = 0 phase moved by whole element columns."""
+    over = {"master.particle": {"mr": 8.0, "alpha": 0.0}, "solver.particle_boundary": boundary}
+    base = Config().with_overrides(over).resolve()
+    ny, nx = base.master.elements
+    h = base.cell.width / nx
+    a, x0 = master_phase(base), _mesh(base).Xq
+    assert base.mesh_shift == 0.0
+    for alpha in (1 / 36, 6 / 36, 7 / 36, -0.55, 0.93, 1.0):
+        cfg = base.with_overrides({"master.particle.alpha": alpha}).resolve()
+        dx, s = 0.5 * alpha * base.cell.width, cfg.mesh_shift
+        m = round((dx - s) / h)
+        assert abs(s) <= 0.5 * h * (1 + 1e-12) and (dx - s) / h == pytest.approx(m, abs=1e-9)
+        mesh, b = _mesh(cfg), master_phase(cfg)
+        np.testing.assert_allclose(mesh.Xq[..., 0], x0[..., 0] + s, rtol=0, atol=1e-12)  # knots moved by s
+        rolled = np.roll(a.phi.reshape(1, ny, nx, -1), m, axis=2).reshape(a.phi.shape)
+        np.testing.assert_allclose(b.phi, rolled, rtol=0, atol=1e-9)
+        assert b.area[0] == pytest.approx(a.area[0], rel=1e-9)
+    # with the knots fixed, part of an element is no roll: the cut tiles change
+    fixed = base.with_overrides({"master.particle.alpha": 6 / 36, "solver.mesh_follows_particle": False})
+    c = master_phase(fixed.resolve())
+    assert np.abs(c.phi - np.roll(a.phi.reshape(1, ny, nx, -1), 7, axis=2).reshape(a.phi.shape)).max() > 0.1
 
 
 def test_mr_one_reproduces_the_homogeneous_master_bit_for_bit():
@@ -307,6 +338,32 @@ def test_alpha_minus_one_and_plus_one_give_the_same_signal():
     assert np.array_equal(a["t_over_T"], b["t_over_T"])
     np.testing.assert_allclose(a["mfc"], b["mfc"], rtol=0, atol=1e-6)
     np.testing.assert_allclose(a["normal_disp"], b["normal_disp"], rtol=0, atol=1e-8 * 6.0)
+
+
+def test_a_moved_particle_gives_the_alpha_zero_signal_advanced_in_time():
+    """Unilateral texture: a particle moved by ΔX = αW/2 reaches each place over the
+    slave's texture αT/2 earlier, so once the transient has passed its MFC is the α = 0
+    one advanced by αT/2 (SPEC §5 item 5's shift). With the knots following the particle
+    (solver.mesh_follows_particle, theory §10) the discrete cells are that same shift of
+    each other, and the steps fall on the same places: after the first pass every step
+    on the grid matches a step of α = 0 to solver tolerance, and AFC and P2P vary with α
+    only through where the first pass ends, not through the mesh."""
+    def run(alpha, passes):
+        r = simulate(cell(GENTLE, master__particle=dict(GENTLE_PARTICLE, alpha=alpha), loading__passes=passes))
+        assert r.converged
+        return r["t_over_T"][r.sliding], r["mfc"][r.sliding]
+
+    t0, f0 = run(0.0, 1.75)
+    for alpha in (0.05, 0.37):  # knots moved by 0.2 and 0.48 of the base step (2 elements)
+        t, f = run(alpha, 1.5)
+        steady = (t >= 1.0) & (t < 1.5 - 1e-9)  # the last step ends the run off the grid
+        assert steady.sum() >= 4
+        ta = t[steady] + alpha / 2  # the same place over the slave at α = 0
+        j = np.searchsorted(t0, ta - 1e-9)
+        np.testing.assert_allclose(t0[j], ta, rtol=0, atol=1e-9)
+        np.testing.assert_allclose(f[steady], f0[j], rtol=0, atol=1e-9)
+        assert np.abs(f[steady] - f0[j - 1]).max() > 1e-3  # a step off is far off
+    assert f0.max() - f0.min() > 0.02
 
 
 @pytest.mark.parametrize("boundary", [{}, {"solver__particle_boundary": "graded",

@@ -19,8 +19,10 @@ from tribocell.simulate import simulate
 from tribocell.snapshot import (
     _cauchy,
     body_fields,
+    cell_view,
     default_steps,
     grid_params,
+    particle_outlines,
     save_animation,
     save_snapshots,
     steps_at,
@@ -255,3 +257,18 @@ def test_snapshot_of_chosen_steps_zoomed_on_a_point(ds, run_dir, tmp_path, capsy
     assert "--zoom" in capsys.readouterr().err
     assert main(["plot", str(run_dir), "--kind", "snapshot", "--at", "0.5", "--steps", chosen[0]]) == 1
     assert "not both" in capsys.readouterr().err
+
+
+def test_particle_outline_follows_knots_offset_with_the_particle():
+    """With the master's knots offset by s (solver.mesh_follows_particle, theory §10) the
+    drawn outline is still the particle's circle: moved rigidly with the master, every
+    point stays at r from the moved centre, across x = 0 ≡ W too."""
+    for alpha in (0.3, 0.93):  # inside; partly wrapped
+        view = cell_view(Config().with_overrides({"master.particle": {"mr": 8.0, "alpha": alpha}}))
+        assert view.config.mesh_shift != 0.0
+        bx, by = view.bases["master"]
+        u = np.zeros(view.dof0["master"] + 2 * bx.n_functions * by.n_functions)
+        u[view.dof0["master"]::2] = 0.37  # the master slid rigidly by 0.37 µm
+        (pts,) = particle_outlines(view, u)
+        c = view.circles[0]
+        np.testing.assert_allclose(np.hypot(pts[:, 0] - c.x - 0.37, pts[:, 1] - c.y), c.r, rtol=0, atol=1e-12)

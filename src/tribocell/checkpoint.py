@@ -76,6 +76,7 @@ def save_checkpoint(stepper, path: str | Path, wall_seconds: float, status: str 
         "format": FORMAT, "tribocell_version": __version__, "config": st.cfg.to_toml(),
         "status": status, "wall_seconds": float(wall_seconds),
         "U": float(st.U), "p": float(st.p), "density": st.density, "fallbacks": int(st.fallbacks),
+        "mesh_shift": float(st.model.master.mesh.map.shift),
         "prev": prev, "lead": st._lead, "lead_solver": st._lead_solver,
         "loop": None if st.loop is None else {**asdict(st.loop), "recent": [float(u) for u in st.loop.recent]},
         "relaxations": st.relaxations,
@@ -196,4 +197,9 @@ def load_checkpoint(path: str | Path) -> Checkpoint:
     if meta.get("format") != FORMAT:
         raise ConfigError(f"resume: the checkpoint {str(path)!r} has format {meta.get('format')!r}, "
                           f"this tribocell ({__version__}) reads format {FORMAT}")
-    return Checkpoint(path=path, config=Config.from_toml(meta["config"]), meta=meta, arrays=arrays)
+    config = Config.from_toml(meta["config"])
+    if "mesh_shift" not in meta and config.resolve().mesh_shift != 0.0:
+        # written before the master's knots followed its particle (theory §10): its state
+        # lives on knots at x = 0, h, 2h, …, so that is the config it was computed with
+        config = config.with_overrides({"solver.mesh_follows_particle": False})
+    return Checkpoint(path=path, config=config, meta=meta, arrays=arrays)

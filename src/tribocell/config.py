@@ -282,6 +282,11 @@ class Solver(_Model):
     particle_boundary: Literal["sharp", "graded"] = "sharp"
     #: w/h of a graded boundary, h the master's larger element size (width or height)
     particle_boundary_width: Annotated[float, Field(ge=0.5, le=6)] = 2.0
+    #: the master's knot lines follow its first particle (theory §10): the mesh is offset
+    #: along x by the particle's displacement from α = 0 modulo one element, so that the
+    #: particle sits on the elements as it does at α = 0 for every α, and the sliding
+    #: grid moves with the knots; false: knots at x = 0, h, 2h, … whatever α
+    mesh_follows_particle: bool = True
 
 
 class Config(_Model):
@@ -322,6 +327,29 @@ class Config(_Model):
         (W/n_x or H/n_y)."""
         return graded_width(self.solver.particle_boundary_width, self.cell.width, self.master.height,
                             self.elements_of("master"))
+
+    @property
+    def mesh_shift(self) -> float:
+        """µm, the offset s of the master's knot lines along x (theory §10): with
+        ``solver.mesh_follows_particle`` and a particle, its displacement αW/2 from the
+        α = 0 centre less the nearest whole number of sliding periods P, so |s| ≤ P/2 and
+        s = 0 at α = 0. P is the shortest slide that maps the mesh and the grid of the
+        sliding steps onto themselves: one element h, or the base step where that is
+        longer (a whole number of elements, theory eq. 7.2b). 0 without a particle or
+        with the option off. A particle of MR = 1 in the matrix's material is the
+        homogeneous master (SPEC §2) and moves no knots."""
+        m = self.master
+        particles = [p for p in m.all_particles if p.mr != 1 or (p.material or m.material) != m.material]
+        if not self.solver.mesh_follows_particle or not particles:
+            return 0.0
+        nx = self.elements_of("master")[1]
+        per_pass = self.loading.steps_per_pass or self.solver.steps_per_pass
+        period = self.cell.width / nx * max(1, nx // per_pass)
+        W = self.cell.width
+        # the displacement taken into [−W/2, W/2) first, so that α = −1 and α = +1 (the
+        # same cell) get the same knots
+        dx = (particles[0].centre(W)[0] % W) - 0.5 * W
+        return float(dx - period * round(dx / period))
 
     @property
     def period(self) -> float:

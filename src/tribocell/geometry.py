@@ -3,11 +3,12 @@
 Each body occupies the parametric square (ξ, η) ∈ [0, 1]², periodic in ξ
 (docs/theory.md §2–3):
 
-    slave:  X = W ξ,   Y = -H_s (1 - η) + h_s(W ξ) η           (η = 1: contact surface)
-    master: X = W ξ,   Y = c + h_m(W ξ) (1 - η) + H_m η          (η = 0: contact surface)
+    slave:  X = W ξ,       Y = -H_s (1 - η) + h_s(X) η           (η = 1: contact surface)
+    master: X = W ξ + s,   Y = c + h_m(X) (1 - η) + H_m η          (η = 0: contact surface)
 
 with c = max h_s - min h_m, so that the master's lowest point rests on the slave's
-highest point at t = 0. The geometry is exact (evaluated at quadrature points); the
+highest point at t = 0, and s the offset of the master's knot lines that follow its
+particle (``Config.mesh_shift``, theory §10; 0 without one). The geometry is exact (evaluated at quadrature points); the
 displacement lives in the B-spline space.
 """
 
@@ -30,11 +31,12 @@ class BodyMap:
     profile: FourierProfile
     contact_at_top: bool
     offset: float = 0.0  # c for the master, 0 for the slave
+    shift: float = 0.0  # µm, s: X = W ξ + s (the master's knots following its particle)
 
     def __call__(self, xi, eta):
         """X, Y and the Jacobian d(X,Y)/d(ξ,η) as arrays (..., 2) and (..., 2, 2)."""
         xi, eta = np.broadcast_arrays(np.asarray(xi, float), np.asarray(eta, float))
-        x = self.width * xi
+        x = self.width * xi + self.shift
         h, dh = self.profile(x), self.profile(x, 1) * self.width
         if self.contact_at_top:
             y = -self.height * (1 - eta) + h * eta
@@ -52,7 +54,7 @@ class BodyMap:
     def second_derivatives(self, xi, eta):
         """∂²(X, Y)/∂(ξ, η)², shape (..., 2, 3): for X and Y, the ξξ, ξη and ηη derivatives."""
         xi, eta = np.broadcast_arrays(np.asarray(xi, float), np.asarray(eta, float))
-        x = self.width * xi
+        x = self.width * xi + self.shift
         dh, d2h = self.profile(x, 1) * self.width, self.profile(x, 2) * self.width**2
         out = np.zeros(xi.shape + (2, 3))  # X = W ξ is affine
         if self.contact_at_top:
@@ -64,7 +66,7 @@ class BodyMap:
     def surface(self, xi, nu: int = 0):
         """Contact surface point (nu = 0) or its ξ-derivatives, shape (..., 2)."""
         xi = np.asarray(xi, float)
-        x = self.width * xi
+        x = self.width * xi + self.shift
         out = np.zeros(xi.shape + (2,))
         if nu == 0:
             out[..., 0] = x

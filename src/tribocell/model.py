@@ -80,7 +80,7 @@ def body_maps(cfg) -> tuple[BodyMap, BodyMap]:
     hm = FourierProfile.sinusoid(cfg.master.texture.rms, W, peak_up=False)
     offset = hs.extremes()[1] - hm.extremes()[0]
     return (BodyMap(W, cfg.slave.height, hs, True),
-            BodyMap(W, cfg.master.height, hm, False, offset=offset))
+            BodyMap(W, cfg.master.height, hm, False, offset=offset, shift=cfg.mesh_shift))
 
 
 class Model:

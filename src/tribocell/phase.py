@@ -159,12 +159,12 @@ def _crossings(bmap, eta_edges, xc, yc, r, th_lo, th_hi) -> np.ndarray:
 
 def _circle_tiles(bmap, x_edges, eta_edges, xc, yc, r) -> np.ndarray:
     """∫ of the circle's indicator over each tile (n_xtiles, n_etatiles), µm²."""
-    W = bmap.width
+    x0, x1 = x_edges[0], x_edges[-1]  # the mesh's period [s, s + W)
     out = np.zeros((len(x_edges) - 1, len(eta_edges) - 1))
-    if xc + r <= 0.0 or xc - r >= W:
+    if xc + r <= x0 or xc - r >= x1:
         return out
-    th_lo = np.arcsin(np.clip(-xc / r, -1.0, 1.0))
-    th_hi = np.arcsin(np.clip((W - xc) / r, -1.0, 1.0))
+    th_lo = np.arcsin(np.clip((x0 - xc) / r, -1.0, 1.0))
+    th_hi = np.arcsin(np.clip((x1 - xc) / r, -1.0, 1.0))
     inside = x_edges[(x_edges > xc - r) & (x_edges < xc + r)]
     breaks = np.concatenate([[th_lo, th_hi], np.arcsin(np.clip((inside - xc) / r, -1.0, 1.0)),
                              _crossings(bmap, eta_edges, xc, yc, r, th_lo, th_hi)])
@@ -201,10 +201,11 @@ def _to_quadrature(tiles: np.ndarray, nx: int, ny: int, ng: int) -> np.ndarray:
 
 def build_phase(circles: list[Circle], bmap, elements: tuple[int, int], n_gauss: int) -> Phase:
     """Particle fractions of the quadrature tiles of the master mesh ``build_mesh(bmap,
-    elements, degree, n_gauss)``; a circle crossing x = 0 or x = W wraps around."""
+    elements, degree, n_gauss)``; a circle crossing the mesh's ends x = s, s + W wraps
+    around."""
     ny, nx = elements
     W = bmap.width
-    x_edges = W * _tile_edges(nx, n_gauss)
+    x_edges = W * _tile_edges(nx, n_gauss) + bmap.shift
     eta_edges = _tile_edges(ny, n_gauss)
     area_t = tile_areas(bmap, x_edges, eta_edges)
     phis, areas = [], []

@@ -29,21 +29,41 @@ def steady_mask(t_over_T, sliding, passes: float) -> np.ndarray:
     return np.asarray(sliding, dtype=bool) & (t >= steady_start(passes) - _TOL)
 
 
-def afc(t_over_T, mfc, mask) -> float:
+def afc(t_over_T, mfc, mask, start: float | None = None, sliding=None, end: float | None = None) -> float:
     """Average friction coefficient: trapezoidal time average of MFC over ``mask``.
 
     Steps may be non-uniform. The masked steps are taken as one interval from the
     first to the last; a single step gives its value, none gives NaN.
+
+    With ``sliding`` (the mask of the sliding steps), ``start`` and ``end`` (t/T) make
+    the interval begin at ``start`` and stop at ``end`` themselves where no step falls
+    on them: the MFC there is interpolated linearly between the sliding steps either
+    side. The average then runs over whole periods also when the steps are offset from
+    t/T = 1 (a master mesh that follows its particle, theory §10), so that a periodic
+    signal gives the same average wherever its steps fall.
     """
     mask = np.asarray(mask, dtype=bool)
-    t = np.asarray(t_over_T, dtype=float)[mask]
-    f = np.asarray(mfc, dtype=float)[mask]
+    t_all, f_all = np.asarray(t_over_T, dtype=float), np.asarray(mfc, dtype=float)
+    t, f = t_all[mask], f_all[mask]
+    if f.size and sliding is not None:
+        sliding = np.asarray(sliding, dtype=bool)
+        idx = np.flatnonzero(mask)
+        i0, i1 = idx[0], idx[-1]
+        if start is not None and i0 > 0 and sliding[i0 - 1] and t_all[i0 - 1] < start < t[0] - _TOL:
+            t, f = np.concatenate([[start], t]), np.concatenate([[_between(t_all, f_all, i0 - 1, start)], f])
+        if end is not None and i1 + 1 < t_all.size and sliding[i1 + 1] and t[-1] + _TOL < end < t_all[i1 + 1]:
+            t, f = np.append(t, end), np.append(f, _between(t_all, f_all, i1, end))
     if f.size == 0:
         return math.nan
     span = t[-1] - t[0]
     if f.size == 1 or span <= 0:
         return float(np.mean(f))
     return float(np.sum(0.5 * (f[1:] + f[:-1]) * np.diff(t)) / span)
+
+
+def _between(t, f, i: int, x: float) -> float:
+    """f at x ∈ [t_i, t_{i+1}], linearly interpolated."""
+    return float(f[i] + (f[i + 1] - f[i]) * (x - t[i]) / (t[i + 1] - t[i]))
 
 
 def p2p(mfc, mask, t_over_T=None) -> float:
@@ -97,7 +117,7 @@ def summarize(result) -> dict:
     mfc = result.steps["mfc"]
     mask = steady_mask(t, result.sliding, passes)
     return {
-        "afc": afc(t, mfc, mask),
+        "afc": afc(t, mfc, mask, steady_start(passes), result.sliding),
         "p2p": p2p(mfc, mask, t),
         "p2p_samples": p2p(mfc, mask),
         "n_steady": int(mask.sum()),

@@ -235,11 +235,11 @@ def particle_outlines(view: CellView, u_full: np.ndarray, n: int = 361) -> list[
     for c in view.circles:
         t = np.linspace(0.0, 2.0 * np.pi, n)
         x, y = c.x + c.r * np.cos(t), c.y + c.r * np.sin(t)
-        k = np.floor(x / W)
+        k = np.floor((x - bmap.shift) / W)  # into the mesh's period [s, s + W)
         xw = x - k * W
         h = bmap.profile(xw)
         eta = (y - bmap.offset - h) / (H - h)
-        xi = np.clip(xw / W, 0.0, 1.0)
+        xi = np.clip((xw - bmap.shift) / W, 0.0, 1.0)
         X, _ = bmap(xi, eta)
         pts = X + displacement_at(view, "master", u_full, xi, eta)
         pts[:, 0] += k * W

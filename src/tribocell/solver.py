@@ -1090,12 +1090,15 @@ class Stepper:
         sgn = np.sign(distance)
         min_qs = self.cfg.solver.min_step * base
         min_dyn = dyn.min_step * base  # a snap's dynamic steps resolve its growth time
+        grid_offset = self.model.master.mesh.map.shift
         while sgn * (U_end - self.U) > 1e-12 * self.W:
             if checkpoint is not None:
                 checkpoint()
-            # never past the next grid point U = j·base: after a cut-back the steps land
-            # on the element grid again, where the transported predictor is exact
-            j = sgn * self.U / base
+            # never past the next grid point U = j·base − s: after a cut-back the steps
+            # land on the element grid again, where the transported predictor is exact
+            # (s: the offset of the master's knots, which follow its particle, theory §10;
+            # the grid puts them where they are at α = 0 relative to the slave)
+            j = sgn * (self.U + grid_offset) / base
             to_grid = (np.floor(j + 1e-9) + 1.0 - j) * base
             step = min(L.dU, abs(U_end - self.U), to_grid)
             U_prev = self.U
