@@ -12,6 +12,7 @@ from tribocell.config import Config, ConfigError
 from tribocell.geometry import build_mesh
 from tribocell.model import Model, body_maps
 from tribocell.phase import master_phase
+from tribocell.signal import afc
 from tribocell.simulate import simulate
 
 #: a particle of VF 0.25 centred in the 6 µm master of the gentle cell
@@ -353,16 +354,22 @@ def test_a_moved_particle_gives_the_alpha_zero_signal_advanced_in_time():
         assert r.converged
         return r["t_over_T"][r.sliding], r["mfc"][r.sliding]
 
+    def mean(t, f, a, b):  # the time average over [a, b], interpolated at both ends
+        return afc(t, f, (t >= a - 1e-9) & (t <= b + 1e-9), a, np.ones_like(t, bool), b)
+
     t0, f0 = run(0.0, 1.75)
     for alpha in (0.05, 0.37):  # knots moved by 0.2 and 0.48 of the base step (2 elements)
         t, f = run(alpha, 1.5)
-        steady = (t >= 1.0) & (t < 1.5 - 1e-9)  # the last step ends the run off the grid
+        assert 1.5 < t[-1] < 1.5 + 1 / 8  # the slide ends on the step grid, past 1.5 passes
+        steady = t >= 1.0
         assert steady.sum() >= 4
         ta = t[steady] + alpha / 2  # the same place over the slave at α = 0
         j = np.searchsorted(t0, ta - 1e-9)
         np.testing.assert_allclose(t0[j], ta, rtol=0, atol=1e-9)
         np.testing.assert_allclose(f[steady], f0[j], rtol=0, atol=1e-9)
         assert np.abs(f[steady] - f0[j - 1]).max() > 1e-3  # a step off is far off
+        # so an average over a whole window is that of α = 0 over the advanced window
+        assert mean(t, f, 1.0, 1.5) == pytest.approx(mean(t0, f0, 1.0 + alpha / 2, 1.5 + alpha / 2), abs=1e-12)
     assert f0.max() - f0.min() > 0.02
 
 

@@ -124,7 +124,8 @@ class Checkpoint:
                 + ", ".join(k + "*" if k.endswith(".") else k for k in RESUMABLE)
                 + "; start a new run for anything else.")
         done = abs(self.slide) / cfg.cell.width
-        if cfg.loading.passes < done - 1e-9:
+        # a run whose knots follow its particle ends on the step grid, past passes·W
+        if abs(cfg.resolve().slide_end) / cfg.cell.width < done - 1e-9:
             raise ConfigError(f"loading.passes: {cfg.loading.passes:g} is below the {done:.6g} passes the "
                               f"checkpoint {str(self.path)!r} has slid; give loading.passes >= {done:.6g}")
 

@@ -343,13 +343,34 @@ class Config(_Model):
         if not self.solver.mesh_follows_particle or not particles:
             return 0.0
         nx = self.elements_of("master")[1]
-        per_pass = self.loading.steps_per_pass or self.solver.steps_per_pass
-        period = self.cell.width / nx * max(1, nx // per_pass)
+        period = max(self.cell.width / nx, self.base_step)
         W = self.cell.width
         # the displacement taken into [−W/2, W/2) first, so that α = −1 and α = +1 (the
         # same cell) get the same knots
         dx = (particles[0].centre(W)[0] % W) - 0.5 * W
         return float(dx - period * round(dx / period))
+
+    @property
+    def base_step(self) -> float:
+        """µm, the sliding base step ΔU₀ of eq. 7.2b on this config's master mesh."""
+        return base_step(self.cell.width, self.elements_of("master")[1],
+                         self.loading.steps_per_pass or self.solver.steps_per_pass)
+
+    @property
+    def slide_end(self) -> float:
+        """µm, the signed slide U at which the run ends: ``loading.passes`` W, or, where the
+        master's knots are offset (:attr:`mesh_shift`), the first point of the step grid
+        U = j ΔU₀ − s at or past it, so that the last step falls on the grid too and the
+        averages end at t/T = passes between two steps of the grid (theory §10)."""
+        sgn = self.loading.direction
+        end = self.loading.passes * self.cell.width
+        s = self.mesh_shift
+        if s != 0.0:
+            base = self.base_step
+            j = (end + sgn * s) / base
+            if abs(j - round(j)) > 1e-9:
+                end = math.ceil(j) * base - sgn * s
+        return sgn * end
 
     @property
     def period(self) -> float:
@@ -468,6 +489,16 @@ def _particle_problems(master: Master, width: float) -> list[str]:
                     f" apart, they need more than ra + rb = {ra + rb:.4g} µm; move {kb}.alpha"
                     f" (x = W/2 (1 + alpha), allowed −1 ≤ alpha ≤ 1) or {kb}.shift, or make them smaller")
     return problems
+
+
+def base_step(width: float, n_elements: int, steps_per_pass: int) -> float:
+    """µm, the sliding base step ΔU₀ (theory §7.4 eq. 7.2b): the longest step not longer
+    than W / ``steps_per_pass`` that is a whole number of the master's ``n_elements``
+    elements across, or a whole fraction of one."""
+    h = width / n_elements
+    if steps_per_pass <= n_elements:
+        return (n_elements // steps_per_pass) * h
+    return h / -(-steps_per_pass // n_elements)
 
 
 def graded_width(factor: float, width: float, height: float, elements) -> float:

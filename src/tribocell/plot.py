@@ -24,14 +24,16 @@ def _signal_data(obj) -> dict:
         t, mfc = np.asarray(obj["t_over_T"]), np.asarray(obj["mfc"])
         sliding = np.asarray(obj.sliding, dtype=bool)
         steady = steady_mask(t, sliding, cfg.loading.passes)
-        start = steady_start(cfg.loading.passes)
+        passes = cfg.loading.passes
+        start = steady_start(passes)
         mu, pressure, status = cfg.interface.mu, cfg.loading.pressure, obj.status
     else:  # xarray Dataset from tribocell.store
         cfg = tomllib.loads(obj.attrs.get("config", ""))
         t, mfc = obj["t_over_T"].values, obj["mfc"].values
         sliding = obj["sliding"].values.astype(bool)
         steady = obj["steady"].values.astype(bool)
-        start = steady_start(cfg.get("loading", {}).get("passes", Config().loading.passes))
+        passes = cfg.get("loading", {}).get("passes", Config().loading.passes)
+        start = steady_start(passes)
         mu = cfg.get("interface", {}).get("mu", float("nan"))
         pressure = cfg.get("loading", {}).get("pressure", float("nan"))
         status = obj.attrs.get("status", "?")
@@ -39,7 +41,7 @@ def _signal_data(obj) -> dict:
         "t": t[sliding],
         "mfc": mfc[sliding],
         "steady": steady[sliding],
-        "afc": _afc(t, mfc, steady, start, sliding),
+        "afc": _afc(t, mfc, steady, start, sliding, passes),
         "mu": mu,
         "pressure": pressure,
         "status": status,

@@ -4,7 +4,8 @@ The MFC is dimensionless; time is the normalized time t/T (passes, T = W / v̄).
 
 Transient rule: the first pass (stick-to-slip build-up) is left out. With
 ``passes ≥ 2`` the steady part is the sliding steps with t/T ≥ 1; with fewer passes
-it is the second half of the sliding, t/T ≥ passes / 2.
+it is the second half of the sliding, t/T ≥ passes / 2. It ends at t/T = passes (a run
+whose knots follow its particle slides up to one base step past it, to end on the grid).
 """
 
 from __future__ import annotations
@@ -24,9 +25,11 @@ def steady_start(passes: float) -> float:
 
 
 def steady_mask(t_over_T, sliding, passes: float) -> np.ndarray:
-    """Boolean mask of the steady steps (see the module docstring)."""
+    """Boolean mask of the steady steps (see the module docstring), up to t/T = passes:
+    a run whose knots follow its particle ends on the step grid, up to one base step past
+    it (``Config.slide_end``)."""
     t = np.asarray(t_over_T, dtype=float)
-    return np.asarray(sliding, dtype=bool) & (t >= steady_start(passes) - _TOL)
+    return np.asarray(sliding, dtype=bool) & (t >= steady_start(passes) - _TOL) & (t <= passes + _TOL)
 
 
 def afc(t_over_T, mfc, mask, start: float | None = None, sliding=None, end: float | None = None) -> float:
@@ -117,7 +120,7 @@ def summarize(result) -> dict:
     mfc = result.steps["mfc"]
     mask = steady_mask(t, result.sliding, passes)
     return {
-        "afc": afc(t, mfc, mask, steady_start(passes), result.sliding),
+        "afc": afc(t, mfc, mask, steady_start(passes), result.sliding, passes),
         "p2p": p2p(mfc, mask, t),
         "p2p_samples": p2p(mfc, mask),
         "n_steady": int(mask.sum()),

@@ -105,7 +105,8 @@ def simulate(config: Config | None = None, progress: bool = False, threads: int 
                 else:
                     bar.refresh()
 
-            distance = cfg.loading.direction * cfg.loading.passes * cfg.cell.width - stepper.U
+            # to U = passes·W, or to the step grid's next point past it (Config.slide_end)
+            distance = cfg.slide_end - stepper.U
             stepper.slide(distance, cfg.loading.steps_per_pass, progress=tick if bar is not None else None, loop=loop,
                           checkpoint=periodic if checkpoint is not None else None)
         except SolverFailure as err:

@@ -14,6 +14,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import scipy.sparse as sp
 
+from .config import base_step
 from .linsolve import LinearSolver
 from .model import Evaluation, Model
 from .spline import periodic_shift
@@ -1054,11 +1055,7 @@ class Stepper:
         relabelling of the last state, with no projection error, and in steady sliding
         of a homogeneous master it solves the next step as it stands.
         """
-        n = self.model.master.mesh.bx.n_elements
-        h = self.W / n
-        if steps_per_pass <= n:
-            return (n // steps_per_pass) * h
-        return h / -(-steps_per_pass // n)
+        return base_step(self.W, self.model.master.mesh.bx.n_elements, steps_per_pass)
 
     def slide(self, distance: float, steps_per_pass: int, progress=None, loop: SlideLoop | None = None,
               checkpoint=None):
