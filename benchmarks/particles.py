@@ -160,11 +160,14 @@ def default_alpha(ks, workdir: Path, passes: float, mesh=(45, 81), figure: Path 
                   over: int = 2) -> None:
     """AFC and P2P of the unilateral composite default cell at α = k/36 on the default mesh.
 
-    A particle moved by Δα only shifts the steady signal in time (docs/studies.md), so AFC and
-    P2P depend on α only through where the particle and the step grid fall on the
-    master's elements: the phase NH·α/2 mod 1, in elements. On NH = 81, α = k/36 has
-    phase k/8 mod 1, so k = 0..7 sample one element at 1/8 and every other position of
-    the 1/36 grid on [−1, 1] repeats one of them. Each k keeps a checkpoint
+    A particle moved by Δα only shifts the steady signal in time (docs/studies.md). With the
+    knots following the particle (solver.mesh_follows_particle, the default; theory §10)
+    every α is then the α = 0 cell slid further, and AFC and P2P are the same for all k
+    once the first pass's transient is gone. With ``--set solver.mesh_follows_particle=false``
+    they depend on α through where the particle and the step grid fall on the master's
+    elements: the phase NH·α/2 mod 1, in elements (the "phase" column). On NH = 81,
+    α = k/36 has phase k/8 mod 1, so k = 0..7 sample one element at 1/8 and every other
+    position of the 1/36 grid on [−1, 1] repeats one of them. Each k keeps a checkpoint
     ``alpha_k{k}.npz`` in ``workdir`` and is resumed; the values are over pass ``over``,
     U ∈ [over − 1, over] µm (default the second pass, so runs of 2 and of 3 passes
     compare; a later pass, to compare a run extended with other dynamic settings).
