@@ -282,10 +282,11 @@ class Solver(_Model):
     particle_boundary: Literal["sharp", "graded"] = "sharp"
     #: w/h of a graded boundary, h the master's larger element size (width or height)
     particle_boundary_width: Annotated[float, Field(ge=0.5, le=6)] = 2.0
-    #: the master's knot lines follow its first particle (theory §10): the mesh is offset
-    #: along x by the particle's displacement from α = 0 modulo one element, so that the
-    #: particle sits on the elements as it does at α = 0 for every α, and the sliding
-    #: grid moves with the knots; false: knots at x = 0, h, 2h, … whatever α
+    #: the master's knot lines follow its first particle (theory §10, eq. 10.9): the mesh
+    #: is offset along x by the particle's displacement from α = 0 less whole base steps
+    #: (Config.mesh_shift), so that the particle sits on the elements as it does at α = 0
+    #: for every α, and the sliding grid moves with the knots; false: knots at x = 0, h,
+    #: 2h, … whatever α
     mesh_follows_particle: bool = True
 
 

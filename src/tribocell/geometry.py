@@ -8,8 +8,8 @@ Each body occupies the parametric square (ξ, η) ∈ [0, 1]², periodic in ξ
 
 with c = max h_s - min h_m, so that the master's lowest point rests on the slave's
 highest point at t = 0, and s the offset of the master's knot lines that follow its
-particle (``Config.mesh_shift``, theory §10; 0 without one). The geometry is exact (evaluated at quadrature points); the
-displacement lives in the B-spline space.
+particle (``Config.mesh_shift``, theory §10; 0 without one). The geometry is exact
+(evaluated at quadrature points); the displacement lives in the B-spline space.
 """
 
 from __future__ import annotations
