@@ -4,6 +4,7 @@ bilateral + particle cell (issue 3). Prints markdown tables (docs/verification.m
     python benchmarks/particles.py              # convergence table + timing
     python benchmarks/particles.py --timing-only
     python benchmarks/particles.py --alpha-scan --steps-per-pass 8   # smoothness in α
+    python benchmarks/particles.py --shift-scan --steps-per-pass 16  # smoothness in d
     python benchmarks/particles.py --default-cell unilateral --workdir runs/bench_particles
     python benchmarks/particles.py --default-alpha 0 1 2 3 4 5 6 7 --workdir runs/bench_alpha
     python benchmarks/particles.py --default-alpha 5 6 7 --passes 3 --over-pass 3 \
@@ -99,6 +100,31 @@ def alpha_scan(steps_per_pass: int, n: int = 7) -> None:
         print(f"| {alpha:.4f} | {s['p2p']:.6f} | {s['p2p_samples']:.6f} | {s['afc']:.6f} | {r.status} |", flush=True)
     p2p, raw, afc = np.array(rows).T
     for name, v in (("P2P (refined)", p2p), ("P2P (samples)", raw), ("AFC", afc)):
+        print(f"\nmax |Δ {name}| = {np.abs(np.diff(v)).max():.2e}, max |Δ² {name}| = {np.abs(np.diff(v, 2)).max():.2e}")
+    print()
+
+
+def shift_scan(steps_per_pass: int, n: int = 7, mesh=(16, 32)) -> None:
+    """AFC and P2P at vertical shifts d = 2.7 µm + k h_y/8, k = 0 … n − 1 (h_y the master's
+    element height): the particle crosses one layer of elements in eighths, which the
+    knots cannot follow (theory §10), so this is where the particle's boundary model
+    shows. Smooth in d means small second differences."""
+    import numpy as np
+
+    hy = BASE["master.height"] / mesh[0]
+    print(f"### AFC and P2P at d = 2.7 µm + k·h_y/8 (gentle cell, master {list(mesh)}, h_y = {hy:.4g} µm, "
+          f"2 passes, {steps_per_pass} steps/pass; set: {EXTRA or 'defaults'})\n")
+    print("| k | d (µm) | P2P-MFC (refined, eq. 8.2) | AFC | status |")
+    print("|---|---|---|---|---|")
+    rows = []
+    for k in range(n):
+        d = 2.7 + k * hy / 8
+        s, _, r = run({"master.elements": list(mesh), "loading.passes": 2.0, "loading.steps_per_pass": steps_per_pass,
+                       "master.particle": {**BASE["master.particle"], "shift": d}})
+        rows.append((s["p2p"], s["afc"]))
+        print(f"| {k} | {d:.4f} | {s['p2p']:.7f} | {s['afc']:.7f} | {r.status} |", flush=True)
+    p2p, afc = np.array(rows).T
+    for name, v in (("P2P", p2p), ("AFC", afc)):
         print(f"\nmax |Δ {name}| = {np.abs(np.diff(v)).max():.2e}, max |Δ² {name}| = {np.abs(np.diff(v, 2)).max():.2e}")
     print()
 
@@ -273,7 +299,9 @@ def main(argv=None) -> int:
     ap.add_argument("--steps-per-pass", type=int, default=16)
     ap.add_argument("--timing-only", action="store_true")
     ap.add_argument("--alpha-scan", action="store_true", help="only the scan of α = k/36, k = 0..N-1")
-    ap.add_argument("--n-alpha", type=int, default=7, metavar="N")
+    ap.add_argument("--shift-scan", action="store_true",
+                    help="only the scan of d over one element layer in eighths (gentle cell, master [16, 32])")
+    ap.add_argument("--n-alpha", type=int, default=7, metavar="N", help="positions of --alpha-scan / --shift-scan")
     ap.add_argument("--default-cell", choices=sorted(DEFAULT_CELLS), default=None,
                     help="only the master refinement of this composite default 1 µm cell")
     ap.add_argument("--default-alpha", type=int, nargs="+", default=None, metavar="K",
@@ -305,6 +333,9 @@ def main(argv=None) -> int:
         return 0
     if args.alpha_scan:
         alpha_scan(args.steps_per_pass, args.n_alpha)
+        return 0
+    if args.shift_scan:
+        shift_scan(args.steps_per_pass, args.n_alpha)
         return 0
     if not args.timing_only:
         convergence(args.steps_per_pass)
