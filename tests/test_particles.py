@@ -91,9 +91,10 @@ def test_moving_the_particle_by_whole_elements_rolls_its_phase():
 @pytest.mark.parametrize("boundary", ["sharp", "graded"])
 def test_knots_that_follow_the_particle_roll_its_phase_for_every_alpha(boundary):
     """solver.mesh_follows_particle (the default, theory §10): the knots move with the
-    particle's displacement from α = 0 modulo one element, so at every α, by part of an
-    element too and wrapped across x = 0 ≡ W, the particle lies on the elements as at
-    α = 0: its phase is the α = 0 phase moved by whole element columns."""
+    particle's displacement from α = 0 less whole base steps (one element here), so at
+    every α, by part of an element too and wrapped across x = 0 ≡ W, the particle lies
+    on the elements as at α = 0: its phase is the α = 0 phase moved by whole element
+    columns."""
     over = {"master.particle": {"mr": 8.0, "alpha": 0.0}, "solver.particle_boundary": boundary}
     base = Config().with_overrides(over).resolve()
     ny, nx = base.master.elements

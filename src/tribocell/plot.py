@@ -13,8 +13,7 @@ from matplotlib.figure import Figure
 
 from .config import Config, tomllib
 from .result import Result
-from .signal import afc as _afc
-from .signal import steady_mask, steady_start
+from .signal import steady_afc, steady_mask
 
 
 def _signal_data(obj) -> dict:
@@ -23,9 +22,8 @@ def _signal_data(obj) -> dict:
         cfg = obj.config
         t, mfc = np.asarray(obj["t_over_T"]), np.asarray(obj["mfc"])
         sliding = np.asarray(obj.sliding, dtype=bool)
-        steady = steady_mask(t, sliding, cfg.loading.passes)
         passes = cfg.loading.passes
-        start = steady_start(passes)
+        steady = steady_mask(t, sliding, passes)
         mu, pressure, status = cfg.interface.mu, cfg.loading.pressure, obj.status
     else:  # xarray Dataset from tribocell.store
         cfg = tomllib.loads(obj.attrs.get("config", ""))
@@ -33,7 +31,6 @@ def _signal_data(obj) -> dict:
         sliding = obj["sliding"].values.astype(bool)
         steady = obj["steady"].values.astype(bool)
         passes = cfg.get("loading", {}).get("passes", Config().loading.passes)
-        start = steady_start(passes)
         mu = cfg.get("interface", {}).get("mu", float("nan"))
         pressure = cfg.get("loading", {}).get("pressure", float("nan"))
         status = obj.attrs.get("status", "?")
@@ -41,7 +38,7 @@ def _signal_data(obj) -> dict:
         "t": t[sliding],
         "mfc": mfc[sliding],
         "steady": steady[sliding],
-        "afc": _afc(t, mfc, steady, start, sliding, passes),
+        "afc": steady_afc(t, mfc, sliding, passes, steady),
         "mu": mu,
         "pressure": pressure,
         "status": status,

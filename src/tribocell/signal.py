@@ -64,6 +64,15 @@ def afc(t_over_T, mfc, mask, start: float | None = None, sliding=None, end: floa
     return float(np.sum(0.5 * (f[1:] + f[:-1]) * np.diff(t)) / span)
 
 
+def steady_afc(t_over_T, mfc, sliding, passes: float, mask=None) -> float:
+    """The AFC of a run of ``passes`` (SPEC §4): :func:`afc` over its steady window,
+    t/T from :func:`steady_start` to ``passes``, interpolated at both ends (``mask``: the
+    steady steps where the caller has them, else :func:`steady_mask`)."""
+    if mask is None:
+        mask = steady_mask(t_over_T, sliding, passes)
+    return afc(t_over_T, mfc, mask, steady_start(passes), sliding, passes)
+
+
 def _between(t, f, i: int, x: float) -> float:
     """f at x ∈ [t_i, t_{i+1}], linearly interpolated."""
     return float(f[i] + (f[i + 1] - f[i]) * (x - t[i]) / (t[i + 1] - t[i]))
@@ -120,7 +129,7 @@ def summarize(result) -> dict:
     mfc = result.steps["mfc"]
     mask = steady_mask(t, result.sliding, passes)
     return {
-        "afc": afc(t, mfc, mask, steady_start(passes), result.sliding, passes),
+        "afc": steady_afc(t, mfc, result.sliding, passes, mask),
         "p2p": p2p(mfc, mask, t),
         "p2p_samples": p2p(mfc, mask),
         "n_steady": int(mask.sum()),
