@@ -220,3 +220,72 @@ def test_closest_points_stay_the_nearest_as_the_master_slides_over_the_valleys()
     dist = np.hypot(*(a - cq).T)
     np.testing.assert_allclose(dist, nearest, atol=1e-4)
     assert nearest.max() > 0.3  # some points are far above a valley
+
+
+def _valley_feet(ct, us, point, z_warm):
+    """(ζ, foot, unit outward normal) of the closest-point projection of ``point`` from
+    the warm start ``z_warm`` (Contact._project_normal, in place on a copy)."""
+    z = np.array([z_warm], float)
+    ct._project_normal(np.array([point], float), us, z)
+    (c, c1), _, _ = ct._slave_curve(z, us, upto=1)
+    nu = np.array([-c1[0, 1], c1[0, 0]]) / np.hypot(*c1[0])
+    return z[0], c[0], nu
+
+
+def test_a_point_crossing_a_valleys_axis_jumps_flanks_and_is_recorded():
+    """Theory §5.12: above a valley's centre of curvature a point on its axis is as far
+    from both flanks, so crossing the axis moves its closest point from one flank to
+    the other. The distance stays continuous, the foot and the normal do not, and the
+    jump is recorded (Contact.jumps, for the stop message); below the centre of
+    curvature the foot is unique and moves continuously, and nothing is recorded."""
+    ct, _, _ = _pair()
+    ct.projection = "normal"
+    us = np.zeros((ct.slave.bx.n_functions, 2))
+    (c0, c1, c2), _, _ = ct._slave_curve(np.zeros(1), us, upto=2)
+    radius = np.hypot(*c1[0]) ** 2 / c2[0, 1]  # at the valley's bottom c' is horizontal: R = |c'|²/c''_y
+    bottom = c0[0]
+    z = np.linspace(-0.5, 0.5, 200001)
+    (cs_,), _, _ = ct._slave_curve(z, us, upto=0)
+
+    def brute(point):
+        return z[np.argmin(np.hypot(cs_[:, 0] - point[0], cs_[:, 1] - point[1]))]
+
+    eps = 1e-4
+    high = bottom[1] + 4.0 * radius  # above the centre of curvature: two feet
+    left = (-eps, high)
+    zl, fl, nl = _valley_feet(ct, us, left, brute(left))
+    assert ct.jumps == {} and abs(zl - brute(left)) < 1e-4 and zl < -0.02
+    right = (eps, high)
+    zr, fr, nr = _valley_feet(ct, us, right, zl)  # warm-started on the left flank
+    assert abs(zr - brute(right)) < 1e-4 and abs(zr + zl) < 1e-3  # the mirror foot
+    (count, apart, x, dist), = ct.jumps.values()
+    assert count == 1 and ct.n_jumps == 1
+    zt = np.array([zl])  # the left flank's foot of the moved point, where it was tracked to
+    assert not ct._newton_normal(np.array([right]), us, zt, 1e-13, 50).any()
+    (ft,), _, _ = ct._slave_curve(zt, us, upto=0)
+    np.testing.assert_allclose(apart, np.hypot(*(fr - ft[0])), rtol=1e-9)
+    assert apart > 0.05 and abs(x - fr[0] % W) < 1e-12
+    assert abs(dist - np.hypot(*(np.array(left) - fl))) < 1e-3  # the distance is continuous
+    assert nl @ nr < np.cos(np.radians(30.0))  # the normal is not
+
+    ct.jumps.clear()
+    low = bottom[1] + 0.3 * radius  # below it: one foot, at the bottom
+    zl, fl, _ = _valley_feet(ct, us, (-eps, low), 0.0)
+    zr, fr, _ = _valley_feet(ct, us, (eps, low), zl)
+    assert ct.jumps == {} and abs(zr - zl) < 1e-3 and np.hypot(*(fr - fl)) < 1e-3
+
+
+def test_a_failure_names_closest_points_that_jumped_under_active_nodes():
+    """The stop message's clause (solver.Stepper._jump_clause): a recorded jump of a point
+    of an active node is named with its place and size; one under inactive nodes is not."""
+    from tribocell.solver import Stepper
+
+    ct, _, _ = _pair()
+    q = 40
+    ct.jumps = {q: [7, 0.045, 0.9739, 0.016]}
+    cs = ct.initial_state()
+    st = SimpleNamespace(model=SimpleNamespace(contact=ct), cs=cs)
+    assert Stepper._jump_clause(st) == ""  # no node is active
+    cs.lam_bar[ct.im[q][0]] = 1.0
+    why = Stepper._jump_clause(st)
+    assert "(7 times) at x = 0.9739 µm" in why and "0.045 µm apart" in why and "§5.12" in why

@@ -182,6 +182,10 @@ class Contact:
         #: µm, δ of the piercing guard (theory §5.11): a pointwise penalty ½ ε_N ⟨−g − δ⟩²
         #: on contact points deeper than δ in the slave; 0: off. ``guard`` is δ in h_min
         self.guard_depth = guard * self.h_min
+        #: master points whose closest point jumped between parts of the slave since the
+        #: stepper last cleared it (:meth:`_record_jumps`), and how many jumps in all
+        self.jumps: dict[int, list] = {}
+        self.n_jumps = 0
 
     # ------------------------------------------------------------------ state
     #: the smallest factor of ε_N (theory eq. 5.4b): a node over a vertical flank keeps
@@ -306,7 +310,28 @@ class Contact:
             zb = k[bad] + z[j[bad]]
             if self._newton_normal(a[bad], us, zb, tol, maxit).any():
                 raise FloatingPointError("closest-point projection onto the slave did not converge")
+            self._record_jumps(np.flatnonzero(bad), a[bad], us, zeta[bad], zb)
             zeta[bad] = zb
+
+    def _record_jumps(self, points, a, us, z_old, z_new):
+        """Keep the points whose closest point jumped to another part of the slave, more
+        than half a slave element away along it (theory §5.12), in :attr:`jumps`:
+        point → [count, and at its first jump: the distance between the two feet (µm),
+        the x of the new foot (µm) and the point's distance from it (µm)]."""
+        far = np.abs(z_new - z_old) > 0.5 / self.slave.bx.n_elements
+        if not far.any():
+            return
+        (c_old,), _, _ = self._slave_curve(z_old[far], us, upto=0)
+        (c_new,), _, _ = self._slave_curve(z_new[far], us, upto=0)
+        dx = (c_new[:, 0] - c_old[:, 0] + 0.5 * self.W) % self.W - 0.5 * self.W  # periodic
+        apart = np.hypot(dx, c_new[:, 1] - c_old[:, 1])
+        dist = np.hypot(*(a[far] - c_new).T)
+        self.n_jumps += int(far.sum())
+        for q, sep, x, d in zip(points[far], apart, c_new[:, 0], dist):
+            # the first jump of a point is the one nearest the converged state it left (later
+            # iterates of a failing attempt may have wandered far)
+            rec = self.jumps.setdefault(int(q), [0, float(sep), float(x % self.W), float(d)])
+            rec[0] += 1
 
     def _newton_normal(self, a, us, zeta, tol, maxit):
         """Newton of :meth:`_project_normal` on all points (in place); True where it failed.

@@ -125,6 +125,7 @@ def simulate(config: Config | None = None, progress: bool = False, threads: int 
     steps["relaxed"] = steps["relaxed"].astype(int)
     timings = dict(stepper.model.timings)
     timings.update(stepper.newton.timings)
+    timings["n_projection_jumps"] = stepper.model.contact.n_jumps
     snapshots = {"u": np.asarray(stepper.fields)} if stepper.fields else {}
     return Result(config=cfg, steps=steps, sliding=np.asarray(h["sliding"], bool), status=status,
                   wall_seconds=wall0 + time.perf_counter() - t0, timings=timings, snapshots=snapshots,

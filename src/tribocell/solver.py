@@ -1031,6 +1031,7 @@ class Stepper:
         """Reach (U, p) from the current state, cutting the increment when a step fails."""
         U0, p0 = self.U, self.p
         frac, dfrac = 0.0, 1.0
+        self.model.contact.jumps.clear()
         min_frac = self.cfg.solver.min_step
         while frac < 1.0 - 1e-12:
             dfrac = min(dfrac, 1.0 - frac)
@@ -1043,7 +1044,7 @@ class Stepper:
                 dfrac *= 0.5
                 if dfrac < min_frac:
                     raise SolverFailure(f"step cut below the minimum at {self.where()}: {out.reason}"
-                                        f"{self._compression_clause()}")
+                                        f"{self._compression_clause()}{self._jump_clause()}")
 
     def base_step(self, steps_per_pass: int) -> float:
         """µm, the sliding base step (theory §7.4 eq. 7.2b): the longest step not longer than
@@ -1088,6 +1089,8 @@ class Stepper:
         min_qs = self.cfg.solver.min_step * base
         min_dyn = dyn.min_step * base  # a snap's dynamic steps resolve its growth time
         grid_offset = self.model.master.mesh.map.shift
+        jumps = self.model.contact.jumps
+        jumps.clear()
         while sgn * (U_end - self.U) > 1e-12 * self.W:
             if checkpoint is not None:
                 checkpoint()
@@ -1109,6 +1112,8 @@ class Stepper:
             if out.converged:
                 if progress is not None:
                     progress(abs(self.U - U_prev) / self.W)
+                if step >= 0.5 * base:  # a healthy step: the projection jumps so far are passed
+                    jumps.clear()
                 if L.grown and step >= L.dU * (1 - 1e-9):  # the doubled step passed: grow sooner
                     L.patience, L.grown = max(2, L.patience // 2), False
                 if step >= base * (1 - 1e-9):  # back at the base step: the hard stretch is over
@@ -1172,7 +1177,8 @@ class Stepper:
                 continue
             how = " with inertia regularization" if self.dynamic else ""
             where = f"at step {len(self.history['time'])}, {self.where()}"
-            why = self._compression_clause() + self._overhang_clause() + self._stability_clause(min_step)
+            why = (self._compression_clause() + self._overhang_clause() + self._jump_clause()
+                   + self._stability_clause(min_step))
             if crawl:
                 raise SolverFailure(f"stalled{how} {where}: {self._crawl_window} converged steps advanced "
                                     f"less than one base step ({base:.3g} µm){why}")
@@ -1203,6 +1209,26 @@ class Stepper:
                     "solver.gradient_regularization = 0.01, carries some such cells on, at a cost in "
                     "physics: theory §10.2–10.3)")
         return why
+
+    def _jump_clause(self) -> str:
+        """'; <closest points jumped between parts of the slave>' where, in the attempts
+        since the last healthy step, master points of nodes active in the last converged
+        state had their closest point jump to another part of the slave (theory §5.12),
+        or ''."""
+        ct = self.model.contact
+        if not ct.jumps:
+            return ""
+        active = self.cs.lam_bar > 0.0
+        pts = [q for q in ct.jumps if active[ct.im[q]].any()]
+        if not pts:
+            return ""
+        q = max(pts, key=lambda k: ct.jumps[k][0])
+        n, apart, x, dist = ct.jumps[q]
+        return (f"; in the attempts the closest point on the slave of {len(pts)} contact point(s) of active "
+                f"nodes jumped between parts of the slave, the most often ({n} times) at x = {x:.4g} µm, "
+                f"{dist:.2g} µm from the slave, between feet {apart:.2g} µm apart (across a valley): the "
+                "normal along which its node's pressure acts and its slip jump with it, so the residual is "
+                "discontinuous there and Newton may not settle (theory §5.12)")
 
     def _overhang_clause(self) -> str:
         """'; <the slave overhangs under the contact>' where, in the last converged state,
