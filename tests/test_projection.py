@@ -289,3 +289,44 @@ def test_a_failure_names_closest_points_that_jumped_under_active_nodes():
     cs.lam_bar[ct.im[q][0]] = 1.0
     why = Stepper._jump_clause(st)
     assert "(7 times) at x = 0.9739 µm" in why and "0.045 µm apart" in why and "§5.12" in why
+
+
+def test_a_reach_removes_the_jump_of_the_contact_force_at_a_valleys_axis():
+    """Theory §5.12: a point of an active node crossing a valley's axis far above it
+    turns its node's pressure from one flank's normal to the other's, and the contact
+    force jumps: the tangent just left of the axis misses the force just right of it by
+    the same amount however close to the axis the two are. With ``solver.contact_reach``
+    the point, farther than 2 g_r from the slave, carries none of it, and the tangent's
+    miss is second order in the distance across."""
+    ct, n_s, n = _pair()
+    ct.projection = "normal"
+    q = 10
+
+    def across(reach, eps):
+        """The tangent's miss across the axis, from x = −eps to eps, and point q's gaps."""
+        ct.reach_gap = reach
+        st = ct.initial_state()
+        st.lam_bar[:] = 100.0  # every node active, those over the valley too (ε_N g < 100)
+        out = []
+        # the point's x: left of the axis x = 0 (the first projection settles every point
+        # after the slide from the reference), just left, then just right of it
+        for x in (-0.02, -eps, eps):
+            u = np.zeros(n)
+            u[n_s::2] = x - ct.A0[q, 0]
+            u[n_s + 1 :: 2] -= 0.05  # pressed onto the slave's peak
+            ct.jumps.clear()
+            ev = ct.evaluate(u, st)  # warm-started from the last projection
+            assert ev.active.all()
+            out.append((u, ev))
+        (u_l, ev_l), (u_r, ev_r) = out[1:]
+        assert list(ct.jumps) == [q]  # the last projection: only this point's foot jumped
+        predicted = ev_l.f + ev_l.K @ (u_r - u_l)[ct.cdofs]
+        return np.max(np.abs(ev_r.f - predicted)), ev_l.point_gap[q], ev_r.point_gap[q]
+
+    # eps above the sampling's resolution of the two flanks' distances
+    (jump, g_l, g_r), (jump_half, _, _) = across(0.0, 1e-3), across(0.0, 5e-4)
+    assert g_l > 0.3 and abs(g_r - g_l) < 1e-4  # far above the valley; the gap is continuous
+    assert abs(jump_half / jump - 1.0) < 0.01  # a jump: no smaller nearer the axis
+    (miss, _, _), (miss_half, _, _) = across(0.1, 1e-3), across(0.1, 5e-4)  # g_r = 0.1 µm
+    assert miss_half < miss / 3.5  # second order (the ratio is 4 to 2 %)
+    assert miss_half < 1e-2 * jump

@@ -150,3 +150,36 @@ def test_rounded_friction_law_is_c1_bounded_and_exact_outside_its_band():
     t0 = friction_law(t_tr, limit, ~active, delta)[0]
     tz = friction_law(t_tr, 0 * limit, active, delta)[0]
     assert not np.any(t0) and not np.any(tz)
+
+
+@pytest.mark.parametrize("case", ["slip", "stick"])
+def test_contact_tangent_with_a_reach_matches_finite_differences(case):
+    """``solver.contact_reach`` (theory eq. 5.12): with g_r set so that some points of
+    active nodes lie in the band g_r < g < 2 g_r, where their share falls, and some
+    beyond it, the closest-point contact's tangent still matches finite differences."""
+    ct, n_s, n = _contact_pair(0.3, 0.0, "vertical", "normal")
+    rng = np.random.default_rng(3)
+    u = 0.01 * rng.standard_normal(n)
+    u[n_s::2] += 0.13
+    u[n_s + 1 :: 2] -= 0.05 if case == "slip" else 0.25
+    st = ct.initial_state()
+    st.lam_bar[:] = 0.1 * rng.random(ct.n_A)
+    if case == "slip":
+        st.t_bar[:] = 0.02 * rng.standard_normal(ct.n_A)
+        st.zeta_n[:] = st.zeta + 0.02
+    else:
+        st.t_bar[:] = 2e-4 * rng.standard_normal(ct.n_A)
+        st.zeta_n[:] = st.zeta + 1e-4 * rng.standard_normal(len(st.zeta))
+    ev0 = ct.evaluate(u, st.copy(), False)
+    g = ev0.point_gap
+    ct.reach_gap = 0.4 * np.max(g[ev0.active[ct.im].any(axis=1)])  # the farthest beyond 2 g_r
+    ev = ct.evaluate(u, st.copy())
+    near_active = ev.active[ct.im].any(axis=1)
+    band = (g > ct.reach_gap) & (g < 2 * ct.reach_gap)
+    assert (band & near_active).sum() >= 2 and (near_active & (g >= 2 * ct.reach_gap)).any()
+    if case == "slip":
+        assert (ev.active & ~ev.stick).any()
+    else:
+        assert ev.stick.any()
+    J = contact_fd_tangent(ct, u, st)
+    assert np.max(np.abs(J - ev.K)) <= 1e-6 * np.max(np.abs(ev.K))

@@ -45,6 +45,7 @@ RESUMABLE = (
     "solver.slip_smoothing",  # the rounding acts only within δ of the Coulomb limit (theory eq. 5.5b)
     "solver.self_contact",  # zero while the slave's surface does not fold shut (theory §5.10)
     "solver.piercing_guard",  # zero while no contact point is deeper than its δ (theory §5.11)
+    "solver.contact_reach",  # acts only on points farther above the slave than g_r (theory §5.12)
 )
 
 _BOOL_FIELDS = ("sliding", "regularized", "relaxed")

@@ -275,6 +275,12 @@ class Solver(_Model):
     #: which the mortar constraints on the weighted gaps let through between their
     #: points; 0 (default): off
     piercing_guard: Annotated[float, Field(ge=0, lt=1)] = 0.0
+    #: g_r/h of the contact's reach (theory §5.12), h the master's smallest element: a
+    #: contact point more than g_r above the slave carries a share of its node's pressure
+    #: and slip that falls from 1 at g_r to 0 at 2 g_r, so that a point over a valley,
+    #: whose closest point jumps from one flank to the other, adds no jump to the
+    #: residual; 0 (default): off, every point carries its whole share
+    contact_reach: Annotated[float, Field(ge=0, le=10)] = 0.0
     #: how the particles' boundary enters the master's quadrature (theory §10): "sharp",
     #: the exact fraction of each quadrature tile inside the circle; "graded", a smooth
     #: profile solver.particle_boundary_width elements wide, sampled at the points, so

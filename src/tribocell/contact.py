@@ -144,7 +144,8 @@ class Contact:
 
     def __init__(self, master: BodyMesh, slave: BodyMesh, dof0_master: int, dof0_slave: int,
                  n_points: int, mu: float, eps_n: float, eps_t: float, smoothing: float = 0.0,
-                 penalty_gap: str = "vertical", projection: str = "vertical", guard: float = 0.0):
+                 penalty_gap: str = "vertical", projection: str = "vertical", guard: float = 0.0,
+                 reach: float = 0.0):
         self.master, self.slave = master, slave
         self.mu, self.eps_n, self.eps_t = mu, eps_n, eps_t
         #: "normal": ε_N scaled per node by cos²θ of the last converged step, a uniform
@@ -182,6 +183,10 @@ class Contact:
         #: µm, δ of the piercing guard (theory §5.11): a pointwise penalty ½ ε_N ⟨−g − δ⟩²
         #: on contact points deeper than δ in the slave; 0: off. ``guard`` is δ in h_min
         self.guard_depth = guard * self.h_min
+        #: µm, g_r of theory §5.12: a point more than g_r above the slave carries a share
+        #: ω(g) of its node's pressure and slip, 1 at g_r to 0 at 2 g_r; 0: off.
+        #: ``reach`` is g_r in h_min
+        self.reach_gap = reach * self.h_min
         #: master points whose closest point jumped between parts of the slave since the
         #: stepper last cleared it (:meth:`_record_jumps`), and how many jumps in all
         self.jumps: dict[int, list] = {}
@@ -312,6 +317,18 @@ class Contact:
                 raise FloatingPointError("closest-point projection onto the slave did not converge")
             self._record_jumps(np.flatnonzero(bad), a[bad], us, zeta[bad], zb)
             zeta[bad] = zb
+
+    def _reach(self, g):
+        """(ψ(g), ω(g) = ψ'(g), ω'(g)) per point, theory eq. 5.12: ψ = g up to g_r, then
+        g − (g − g_r)²/(2 g_r) up to 2 g_r, and 3 g_r/2 beyond (C¹, ω from 1 to 0)."""
+        gr = self.reach_gap
+        band = (g > gr) & (g < 2.0 * gr)
+        beyond = g >= 2.0 * gr
+        e = g - gr
+        psi = np.where(band, g - e * e / (2.0 * gr), np.where(beyond, 1.5 * gr, g))
+        om = np.where(band, 1.0 - e / gr, np.where(beyond, 0.0, 1.0))
+        dom = np.where(band, -1.0 / gr, 0.0)
+        return psi, om, dom
 
     def _record_jumps(self, points, a, us, z_old, z_new):
         """Keep the points whose closest point jumped to another part of the slave, more
@@ -501,7 +518,19 @@ class Contact:
         # nodal (mortar) quantities
         Wq, nA = self.Wq, self.n_A
         nodal = self._nodal
-        g_A, s_A, k_A = nodal(gq), nodal(zeta - state.zeta_n), nodal(kq)
+        slip = zeta - state.zeta_n
+        reach = self._reach(gq) if self.reach_gap > 0.0 else None
+        if reach is None:  # every point carries its whole share
+            g_eff, s_eff, dg_raw, Y_raw, Z_s = gq, slip, dg, Y, Z
+        else:
+            # theory §5.12: the point's gap enters as ψ(g), its slip as ω(g)·(ζ − ζ_n) and
+            # its friction direction as ω Y, ω = ψ'(g)
+            psi, om, dom = reach
+            dg_raw, Y_raw = dg, Y
+            g_eff, s_eff = psi, om * slip
+            Z_s = om[:, None] * Z + (slip * dom)[:, None] * dg
+            dg, Y = om[:, None] * dg, om[:, None] * Y
+        g_A, s_A, k_A = nodal(g_eff), nodal(s_eff), nodal(kq)
 
         eps_A = self.eps_n * (1.0 if state.eps_scale is None else state.eps_scale) * np.ones(nA)
         lam_tr = state.lam_bar - eps_A * g_A
@@ -540,7 +569,7 @@ class Contact:
                 w = (Wq[:, :, None] * dq[:, None, :]).ravel()
                 return np.bincount(gidx, weights=w, minlength=nA * n_c).reshape(nA, n_c)
 
-            Gg, Gs, Gk, GY = nodal_grad(dg), nodal_grad(Z), nodal_grad(dk), nodal_grad(Y)
+            Gg, Gs, Gk, GY = nodal_grad(dg), nodal_grad(Z_s), nodal_grad(dk), nodal_grad(Y)
             Glam = -eps_A[:, None] * Gg * active[:, None]
             # ∂t = (∂t/∂t_tr) ε_T ∇s + (∂t/∂limit) μ (κ ∇λ + λ ∇κ)
             Gt = d_tr[:, None] * (self.eps_t * Gs) + d_lim[:, None] * (self.mu * (k_A[:, None] * Glam + lam[:, None] * Gk))
@@ -559,10 +588,14 @@ class Contact:
             # ∇Y (eq. 5.7b)
             cdc = cx1[:, None] * dc1x + cy1[:, None] * dc1y
             H_y = il2 * (dax_m_dcx[:, :, None] * Dcx1[:, None, :] + day_m_dcy[:, :, None] * Dcy1[:, None, :]
-                         - cdc[:, :, None] * Z[:, None, :] - 2.0 * Y[:, :, None] * cDc[:, None, :])
+                         - cdc[:, :, None] * Z[:, None, :] - 2.0 * Y_raw[:, :, None] * cDc[:, None, :])
+            if reach is not None:  # ∇²ψ = ω H_g + ω' ∇g⊗∇g and ∇(ωY) = ω ∇Y + ω' Y⊗∇g
+                ddg = dom[:, None, None] * dg_raw[:, None, :]
+                H_g = om[:, None, None] * H_g + dg_raw[:, :, None] * ddg
+                H_y = om[:, None, None] * H_y + Y_raw[:, :, None] * ddg
             Hq = self.w[:, None, None] * (-lam_q[:, None, None] * H_g + t_q[:, None, None] * H_y)
             if guarded.size:  # the guard's ε_N w ∇g ⊗ ∇g (its λ_g H_g is in Hq)
-                dgg = dg[guarded]
+                dgg = dg_raw[guarded]
                 Hq[guarded] += (self.eps_n * self.w[guarded])[:, None, None] * dgg[:, :, None] * dgg[:, None, :]
             hidx = (ldof[:, :, None] * n_c + ldof[:, None, :]).ravel()
             K += np.bincount(hidx, weights=Hq.ravel(), minlength=n_c * n_c).reshape(n_c, n_c)

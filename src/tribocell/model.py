@@ -119,7 +119,7 @@ class Model:
         self.contact = Contact(master_mesh, slave_mesh, self.master.dof0, self.slave.dof0,
                                cfg.solver.contact_points, cfg.interface.mu, self.eps_n, self.eps_t,
                                cfg.solver.slip_smoothing, cfg.solver.penalty_gap, cfg.solver.projection,
-                               cfg.solver.piercing_guard)
+                               cfg.solver.piercing_guard, cfg.solver.contact_reach)
         self.self_contact = None  # theory §5.10
         if cfg.solver.self_contact:
             self.self_contact = SelfContact(self.contact, cfg.solver.contact_points, self.eps_n)
