@@ -289,6 +289,9 @@ def test_a_failure_names_closest_points_that_jumped_under_active_nodes():
     cs.lam_bar[ct.im[q][0]] = 1.0
     why = Stepper._jump_clause(st)
     assert "(7 times) at x = 0.9739 µm" in why and "0.045 µm apart" in why and "§5.12" in why
+    assert "solver.contact_reach = 0.1" in why  # the option that takes such jumps out
+    ct.reach_gap = 0.1 * ct.h_min
+    assert "contact_reach" not in Stepper._jump_clause(st)  # already on
 
 
 def test_a_reach_removes_the_jump_of_the_contact_force_at_a_valleys_axis():

@@ -1228,7 +1228,10 @@ class Stepper:
                 f"nodes jumped between parts of the slave, the most often ({n} times) at x = {x:.4g} µm, "
                 f"{dist:.2g} µm from the slave, between feet {apart:.2g} µm apart (across a valley): the "
                 "normal along which its node's pressure acts and its slip jump with it, so the residual is "
-                "discontinuous there and Newton may not settle (theory §5.12)")
+                "discontinuous there and Newton may not settle (theory §5.12"
+                + ("" if ct.reach_gap > 0 else "; solver.contact_reach = 0.1 takes such points out of the "
+                   "residual where they lie more than 0.2 h_min above the slave")
+                + ")")
 
     def _overhang_clause(self) -> str:
         """'; <the slave overhangs under the contact>' where, in the last converged state,
