@@ -290,8 +290,11 @@ def test_a_failure_names_closest_points_that_jumped_under_active_nodes():
     why = Stepper._jump_clause(st)
     assert "(7 times) at x = 0.9739 µm" in why and "0.045 µm apart" in why and "§5.12" in why
     assert "solver.contact_reach = 0.1" in why  # the option that takes such jumps out
-    ct.reach_gap = 0.1 * ct.h_min
-    assert "contact_reach" not in Stepper._jump_clause(st)  # already on
+    ct.reach_gap = 0.1  # µm: the point, 0.016 µm from the slave, is within 2 g_r
+    why = Stepper._jump_clause(st)
+    assert "(7 times)" in why and "contact_reach" not in why  # already on
+    ct.reach_gap = 0.005  # the point lies beyond 2 g_r: its jump adds nothing to the residual
+    assert Stepper._jump_clause(st) == ""
 
 
 def test_a_reach_removes_the_jump_of_the_contact_force_at_a_valleys_axis():

@@ -1219,7 +1219,9 @@ class Stepper:
         if not ct.jumps:
             return ""
         active = self.cs.lam_bar > 0.0
-        pts = [q for q in ct.jumps if active[ct.im[q]].any()]
+        # with a reach (theory eq. 5.12) only the points within 2 g_r of the slave matter
+        near = 2.0 * ct.reach_gap if ct.reach_gap > 0 else np.inf
+        pts = [q for q in ct.jumps if active[ct.im[q]].any() and ct.jumps[q][3] < near]
         if not pts:
             return ""
         q = max(pts, key=lambda k: ct.jumps[k][0])
