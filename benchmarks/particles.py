@@ -84,10 +84,18 @@ def timing(steps_per_pass: int) -> None:
           f"| {wall:.0f} | {r.timings.get('bulk', 0):.1f} | {r.timings.get('contact', 0):.1f} |\n", flush=True)
 
 
-def alpha_scan(steps_per_pass: int, n: int = 7) -> None:
-    """AFC and P2P at neighbouring positions 1/36 apart: differences should be smooth."""
+def _print_differences(names, rows) -> None:
+    """The largest first and second differences of each column of ``rows`` (one row per
+    scan position, the columns named by ``names``): smooth means small second ones."""
     import numpy as np
 
+    for name, v in zip(names, np.array(rows).T):
+        print(f"\nmax |Δ {name}| = {np.abs(np.diff(v)).max():.2e}, max |Δ² {name}| = {np.abs(np.diff(v, 2)).max():.2e}")
+    print()
+
+
+def alpha_scan(steps_per_pass: int, n: int = 7) -> None:
+    """AFC and P2P at neighbouring positions 1/36 apart: differences should be smooth."""
     print(f"### AFC and P2P at α = k/36 (unilateral, master [8, 16], 2 passes, {steps_per_pass} steps/pass)\n")
     print("| α | P2P-MFC (refined, eq. 8.2) | P2P of the samples | AFC | status |")
     print("|---|---|---|---|---|")
@@ -98,10 +106,7 @@ def alpha_scan(steps_per_pass: int, n: int = 7) -> None:
                        "master.particle": {**BASE["master.particle"], "alpha": alpha}})
         rows.append((s["p2p"], s["p2p_samples"], s["afc"]))
         print(f"| {alpha:.4f} | {s['p2p']:.6f} | {s['p2p_samples']:.6f} | {s['afc']:.6f} | {r.status} |", flush=True)
-    p2p, raw, afc = np.array(rows).T
-    for name, v in (("P2P (refined)", p2p), ("P2P (samples)", raw), ("AFC", afc)):
-        print(f"\nmax |Δ {name}| = {np.abs(np.diff(v)).max():.2e}, max |Δ² {name}| = {np.abs(np.diff(v, 2)).max():.2e}")
-    print()
+    _print_differences(("P2P (refined)", "P2P (samples)", "AFC"), rows)
 
 
 def shift_scan(steps_per_pass: int, n: int = 7, mesh=(16, 32)) -> None:
@@ -109,8 +114,6 @@ def shift_scan(steps_per_pass: int, n: int = 7, mesh=(16, 32)) -> None:
     element height): the particle crosses one layer of elements in eighths, which the
     knots cannot follow (theory §10), so this is where the particle's boundary model
     shows. Smooth in d means small second differences."""
-    import numpy as np
-
     hy = BASE["master.height"] / mesh[0]
     print(f"### AFC and P2P at d = 2.7 µm + k·h_y/8 (gentle cell, master {list(mesh)}, h_y = {hy:.4g} µm, "
           f"2 passes, {steps_per_pass} steps/pass; set: {EXTRA or 'defaults'})\n")
@@ -123,10 +126,7 @@ def shift_scan(steps_per_pass: int, n: int = 7, mesh=(16, 32)) -> None:
                        "master.particle": {**BASE["master.particle"], "shift": d}})
         rows.append((s["p2p"], s["afc"]))
         print(f"| {k} | {d:.4f} | {s['p2p']:.7f} | {s['afc']:.7f} | {r.status} |", flush=True)
-    p2p, afc = np.array(rows).T
-    for name, v in (("P2P", p2p), ("AFC", afc)):
-        print(f"\nmax |Δ {name}| = {np.abs(np.diff(v)).max():.2e}, max |Δ² {name}| = {np.abs(np.diff(v, 2)).max():.2e}")
-    print()
+    _print_differences(("P2P", "AFC"), rows)
 
 
 #: the composite default 1 µm cells of SPEC §5, and the master meshes they are refined on
