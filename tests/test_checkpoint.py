@@ -59,7 +59,7 @@ def assert_same_run(steps, ref):
     # before the checkpoint reaches the resumed run's linear solves
     np.testing.assert_array_equal(steps["slide"], ref.steps["slide"])
     np.testing.assert_array_equal(steps["newton_iterations"], ref.steps["newton_iterations"])
-    for k in ("mfc", "fx", "fy", "normal_disp", "dissipation"):
+    for k in ("mfc", "fx", "fy", "normal_disp", "dissipation", "projection_jumps"):
         np.testing.assert_array_equal(steps[k], ref.steps[k], err_msg=k)
 
 
@@ -74,7 +74,7 @@ def test_an_interrupted_run_resumed_from_its_checkpoint_repeats_the_uninterrupte
     interrupt_at(monkeypatch, regrowing)
     stopped = simulate(cfg, checkpoint=path)
     monkeypatch.undo()
-    assert stopped.status.startswith("interrupted")
+    assert stopped.status.startswith("interrupted by the user at U = ")  # a bare Ctrl-C says who
     ck = load_checkpoint(path)
     assert ck.n_steps == stopped.n_steps < ref.n_steps
     assert ck.meta["status"] == stopped.status
@@ -289,3 +289,21 @@ def test_a_checkpoint_from_before_the_knots_followed_the_particle_keeps_its_mesh
     with pytest.raises(ConfigError, match="solver.mesh_follows_particle"):
         ck_old.check(cfg.with_overrides({"loading.passes": 0.5}))
     ck_old.check(cfg.with_overrides({"loading.passes": 0.5, "solver.mesh_follows_particle": False}))
+
+
+def test_a_checkpoint_from_before_the_jump_record_resumes_with_its_steps_marked_unrecorded(tmp_path):
+    """A checkpoint written before result.nc had ``projection_jumps`` has no history of
+    it: it resumes (no long run is lost), its steps get −1 (not recorded), and the steps
+    after the resume are counted (0 or more)."""
+    cfg = cell(GENTLE, loading__passes=0.25)
+    path = tmp_path / CHECKPOINT_FILE
+    first = simulate(cfg, checkpoint=path)
+    assert first.converged and np.all(first.steps["projection_jumps"] >= 0)
+    with np.load(path) as z:  # the same checkpoint as an earlier version wrote it
+        arrays = {k: z[k] for k in z.files if k != "h_projection_jumps"}
+    old = tmp_path / "old.npz"
+    np.savez(old, **arrays)
+    r = simulate(cfg.with_overrides({"loading.passes": 0.5}), resume=old)
+    assert r.converged and r.n_steps > first.n_steps
+    jumps = r.steps["projection_jumps"]
+    assert np.all(jumps[: first.n_steps] == -1) and np.all(jumps[first.n_steps :] >= 0)

@@ -275,6 +275,41 @@ def test_a_point_crossing_a_valleys_axis_jumps_flanks_and_is_recorded():
     assert ct.jumps == {} and abs(zr - zl) < 1e-3 and np.hypot(*(fr - fl)) < 1e-3
 
 
+def test_a_step_counts_the_points_of_active_nodes_whose_closest_point_jumped():
+    """The per-step record (result.nc ``projection_jumps``): the points that jumped since
+    the last converged step are counted when a node of theirs is active in the step's
+    state, and within 2 g_r of the slave where a reach is on; taking the count starts
+    the next step's from zero."""
+    ct, _, _ = _pair()
+    ct.projection = "normal"
+    us = np.zeros((ct.slave.bx.n_functions, 2))
+    eps, high = 1e-4, 0.25  # above the valley's centre of curvature (0.018 µm above its bottom)
+
+    z_left, _, _ = _valley_feet(ct, us, (-eps, high), -0.1)  # its foot on the left flank
+    ct.jumps.clear(), ct.step_jumps.clear()
+    ct.n_jumps = 0
+
+    def cross():  # point 0 crosses the valley's axis from its left foot: one jump
+        _valley_feet(ct, us, (eps, high), z_left)
+
+    active = np.zeros(ct.n_ms, bool)
+    cross()
+    (dist,) = ct.step_jumps.values()
+    assert list(ct.step_jumps) == [0] and dist > 0.1
+    assert ct.take_step_jumps(active) == 0 and ct.step_jumps == {}  # its nodes are not active
+    cross()
+    active[ct.im[0][-1]] = True
+    assert ct.take_step_jumps(active) == 1
+    assert ct.take_step_jumps(active) == 0  # the next step: nothing jumped in it
+    cross()
+    ct.reach_gap = 0.6 * dist  # the point lies within 2 g_r: it counts
+    assert ct.take_step_jumps(active) == 1
+    cross()
+    ct.reach_gap = 0.4 * dist  # beyond 2 g_r it adds nothing to the residual
+    assert ct.take_step_jumps(active) == 0
+    assert ct.n_jumps == 4  # the run's total counts every jump
+
+
 def test_a_failure_names_closest_points_that_jumped_under_active_nodes():
     """The stop message's clause (solver.Stepper._jump_clause): a recorded jump of a point
     of an active node is named with its place and size; one under inactive nodes is not."""

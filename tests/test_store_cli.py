@@ -40,6 +40,7 @@ def fake_result(config=None, status="converged", n_ramp=3, per_pass=16, snapshot
         "regularized": np.zeros(t_over_T.size, dtype=np.int64),
         "relaxed": np.zeros(t_over_T.size, dtype=np.int64),
         "penetration": np.full(t_over_T.size, 1e-4),
+        "projection_jumps": (np.arange(t_over_T.size) % 7 == 3).astype(np.int64),
     }
     return Result(config=config, steps=steps, sliding=sliding, status=status, wall_seconds=1.5,
                   timings={"assembly": 0.5}, snapshots=snapshots or {})
@@ -87,6 +88,7 @@ def test_write_and_read_back(tmp_path):
     assert summary["converged"] is True
     assert summary["n_steps"] == r.n_steps
     assert summary["newton_iterations"] == 5 * r.n_steps
+    assert summary["projection_jump_steps"] == len(range(3, r.n_steps, 7))
     assert summary["afc"] == pytest.approx(0.1, abs=1e-12)
     assert summary["status"] == "converged"
 
@@ -111,6 +113,33 @@ def test_plot_from_result_and_dataset(tmp_path):
     write_result(r, tmp_path)
     ax2 = plot_signal(read_result(tmp_path))
     assert ax2.get_title() == ax.get_title()
+    long = "step cut below the minimum with inertia regularization at step 640; " * 4
+    title = plot_signal(fake_result(Config(), status=long)).get_title()
+    assert len(title.splitlines()) == 2 and title.endswith("…")  # not cut off by the frame
+
+
+def test_the_signal_plot_marks_regularized_steps_and_projection_jumps(tmp_path):
+    """The sliding steps solved with inertia, and those with closest-point jumps, are
+    drawn on the MFC curve and counted in the legend, from a Result and from result.nc;
+    a run with neither gets no markers."""
+    r = fake_result(Config())
+    n = r.n_steps
+    r.steps["regularized"] = (np.arange(n) % 5 == 0).astype(np.int64)
+    reg, jumps = (r.steps["regularized"] > 0) & r.sliding, (r.steps["projection_jumps"] > 0) & r.sliding
+    assert 0 < reg.sum() < r.sliding.sum() and 0 < jumps.sum()
+    write_result(r, tmp_path)
+    for src in (r, read_result(tmp_path)):
+        ax = plot_signal(src)
+        labels = [t.get_text() for t in ax.get_legend().get_texts()]
+        assert f"inertia-regularized ({reg.sum()} steps)" in labels
+        assert f"closest-point jumps ({jumps.sum()} steps)" in labels
+        marked = {ln.get_label(): ln for ln in ax.get_lines()}
+        np.testing.assert_array_equal(marked[f"inertia-regularized ({reg.sum()} steps)"].get_xdata(),
+                                      r.steps["t_over_T"][reg])
+    r.steps["regularized"][:] = 0
+    r.steps["projection_jumps"][:] = 0
+    labels = [t.get_text() for t in plot_signal(r).get_legend().get_texts()]
+    assert not any("steps)" in lab for lab in labels)
 
 
 # --- command line -------------------------------------------------------------

@@ -49,7 +49,10 @@ RESUMABLE = (
 )
 
 _BOOL_FIELDS = ("sliding", "regularized", "relaxed")
-_INT_FIELDS = ("newton_iterations",)
+_INT_FIELDS = ("newton_iterations", "projection_jumps")
+#: per-step columns added after the checkpoint format began, and what an older
+#: checkpoint's steps get for them: −1, not recorded
+_LATER_FIELDS = {"projection_jumps": -1}
 
 
 def _resumable(key: str) -> bool:
@@ -163,12 +166,12 @@ class Checkpoint:
             else:  # saved on the vertical gap, with the other projection, or before the factors were kept
                 ev = st.model.evaluate(st.q, st.U, st.p, st.cs.copy(), False)
                 st.cs.eps_scale = ct.penalty_scale(ev.contact.cos2)
-        missing = [k for k in st.history if f"h_{k}" not in a]
+        missing = [k for k in st.history if f"h_{k}" not in a and k not in _LATER_FIELDS]
         if missing:
             raise ConfigError(f"cannot resume from {str(self.path)!r}: it has no history of {', '.join(missing)} "
                               f"(written by tribocell {m['tribocell_version']}, an earlier version)")
         for k in st.history:
-            values = a[f"h_{k}"]
+            values = a[f"h_{k}"] if f"h_{k}" in a else np.full(len(a["h_time"]), _LATER_FIELDS[k])
             st.history[k] = [int(x) for x in values] if k in _INT_FIELDS else values.tolist()
         st.fields = [f.astype(float) for f in a["fields"]] if "fields" in a else []
         prev = m["prev"]

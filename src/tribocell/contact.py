@@ -191,6 +191,9 @@ class Contact:
         #: stepper last cleared it (:meth:`_record_jumps`), and how many jumps in all
         self.jumps: dict[int, list] = {}
         self.n_jumps = 0
+        #: the points that jumped since the last converged step → their distance from the
+        #: new foot at the latest jump (µm); :meth:`take_step_jumps` counts and clears it
+        self.step_jumps: dict[int, float] = {}
 
     # ------------------------------------------------------------------ state
     #: the smallest factor of ε_N (theory eq. 5.4b): a node over a vertical flank keeps
@@ -228,6 +231,21 @@ class Contact:
         state.zeta_n[:] = state.zeta
         if self.scales_penalty:
             state.eps_scale = self.penalty_scale(cos2)
+
+    def jumps_that_matter(self, dist, active) -> list[int]:
+        """The points of ``dist`` (point → its distance from the slave, µm) that belong
+        to a node ``active`` (a boolean per node) and, with a reach (theory eq. 5.12),
+        lie within 2 g_r of the slave: the jumps that move the residual."""
+        near = 2.0 * self.reach_gap if self.reach_gap > 0 else np.inf
+        return [q for q, d in dist.items() if active[self.im[q]].any() and d < near]
+
+    def take_step_jumps(self, active) -> int:
+        """How many points that matter (:meth:`jumps_that_matter`, ``active`` the nodes of
+        the step's converged state) jumped in the attempts since the last converged step;
+        starts the count of the next step."""
+        n = len(self.jumps_that_matter(self.step_jumps, active)) if self.step_jumps else 0
+        self.step_jumps.clear()
+        return n
 
     # ------------------------------------------------------------ kinematics
     def _surface_dofs(self, u):
@@ -349,6 +367,7 @@ class Contact:
             # iterates of a failing attempt may have wandered far)
             rec = self.jumps.setdefault(int(q), [0, float(sep), float(x % self.W), float(d)])
             rec[0] += 1
+            self.step_jumps[int(q)] = float(d)
 
     def _newton_normal(self, a, us, zeta, tol, maxit):
         """Newton of :meth:`_project_normal` on all points (in place); True where it failed.

@@ -4,6 +4,7 @@ needed and the pyplot backend of an interactive session is left alone.
 
 from __future__ import annotations
 
+import textwrap
 from pathlib import Path
 
 import numpy as np
@@ -25,6 +26,7 @@ def _signal_data(obj) -> dict:
         passes = cfg.loading.passes
         steady = steady_mask(t, sliding, passes)
         mu, pressure, status = cfg.interface.mu, cfg.loading.pressure, obj.status
+        flags = {k: np.asarray(obj.steps[k]) for k in ("regularized", "projection_jumps") if k in obj.steps}
     else:  # xarray Dataset from tribocell.store
         cfg = tomllib.loads(obj.attrs.get("config", ""))
         t, mfc = obj["t_over_T"].values, obj["mfc"].values
@@ -34,6 +36,8 @@ def _signal_data(obj) -> dict:
         mu = cfg.get("interface", {}).get("mu", float("nan"))
         pressure = cfg.get("loading", {}).get("pressure", float("nan"))
         status = obj.attrs.get("status", "?")
+        flags = {k: obj[k].values for k in ("regularized", "projection_jumps") if k in obj}
+    n = t.size
     return {
         "t": t[sliding],
         "mfc": mfc[sliding],
@@ -42,24 +46,39 @@ def _signal_data(obj) -> dict:
         "mu": mu,
         "pressure": pressure,
         "status": status,
+        # sliding steps solved with inertia regularization, and those whose attempts had
+        # closest points of active nodes jump across the slave (theory §5.12)
+        "regularized": np.asarray(flags.get("regularized", np.zeros(n)))[sliding] > 0,
+        "jumps": np.asarray(flags.get("projection_jumps", np.zeros(n)))[sliding] > 0,
     }
 
 
 def plot_signal(ds_or_result, ax: Axes | None = None) -> Axes:
-    """MFC against t/T (sliding steps), AFC dashed, steady window shaded."""
+    """MFC against t/T (sliding steps), AFC dashed, steady window shaded; the steps solved
+    with inertia regularization and those where closest points jumped (result.nc
+    ``regularized``, ``projection_jumps``) are marked."""
     if ax is None:
         fig = Figure(figsize=(6.4, 3.6), layout="constrained")
         FigureCanvasAgg(fig)
         ax = fig.add_subplot()
     d = _signal_data(ds_or_result)
     ax.plot(d["t"], d["mfc"], lw=1.2, color="C0", label="MFC")
+    # where the signal needed help: inertia regularization, a discontinuous residual
+    for key, style, what in (("regularized", dict(marker="o", ms=2.5, color="0.45"), "inertia-regularized"),
+                             ("jumps", dict(marker="x", ms=4, color="C1"), "closest-point jumps")):
+        m = d[key]
+        if m.any():
+            ax.plot(d["t"][m], d["mfc"][m], ls="none", label=f"{what} ({int(m.sum())} steps)", **style)
     if d["steady"].any():
         ts = d["t"][d["steady"]]
         ax.axvspan(ts[0], ts[-1], color="0.9", zorder=0, label="steady window")
         ax.axhline(d["afc"], ls="--", color="C3", lw=1.0, label=f"AFC = {d['afc']:.4g}")
     ax.set_xlabel("normalized time t/T (passes)")
     ax.set_ylabel("MFC = $F_x/F_y$ (–)")
-    ax.set_title(f"μ = {d['mu']:g}, p̄ = {d['pressure']:g} MPa — {d['status']}")
+    # a stop's status is a sentence or more: two lines of it, cut with an ellipsis
+    lines = textwrap.wrap(f"μ = {d['mu']:g}, p̄ = {d['pressure']:g} MPa — {d['status']}", 72,
+                          max_lines=2, placeholder=" …")
+    ax.set_title("\n".join(lines), fontsize="medium" if len(lines) == 1 else "small")
     if d["t"].size:
         ax.legend(loc="best", fontsize="small")
     return ax

@@ -25,6 +25,9 @@ STEP_FIELDS = (
     "regularized",  # 1 where the step was solved with inertia regularization, else 0
     "relaxed",  # 1 where the step was reached by a snap relaxation at fixed slide, else 0
     "penetration",  # µm, depth of the deepest contact point in the slave (0: none inside)
+    # points of the step's active contact nodes whose closest point on the slave jumped
+    # to another part of it in the step's attempts (theory §5.12); −1: not recorded
+    "projection_jumps",
 )
 
 

@@ -112,7 +112,7 @@ def simulate(config: Config | None = None, progress: bool = False, threads: int 
         except SolverFailure as err:
             status = err.reason
         except KeyboardInterrupt as exc:  # Ctrl-C, or a signal the CLI turns into one (SIGTERM)
-            status = f"interrupted {exc or 'by the user'} at {stepper.where()}"
+            status = f"interrupted {str(exc) or 'by the user'} at {stepper.where()}"
         finally:
             if bar is not None:
                 bar.close()
@@ -123,6 +123,7 @@ def simulate(config: Config | None = None, progress: bool = False, threads: int 
     steps["newton_iterations"] = steps["newton_iterations"].astype(int)
     steps["regularized"] = steps["regularized"].astype(int)
     steps["relaxed"] = steps["relaxed"].astype(int)
+    steps["projection_jumps"] = steps["projection_jumps"].astype(int)
     timings = dict(stepper.model.timings)
     timings.update(stepper.newton.timings)
     timings["n_projection_jumps"] = stepper.model.contact.n_jumps

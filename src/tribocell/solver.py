@@ -604,7 +604,7 @@ class Stepper:
         self.history: dict[str, list] = {k: [] for k in (
             "time", "t_over_T", "slide", "normal_disp", "fx", "fy", "mfc", "newton_iterations",
             "contact_fraction", "pressure", "dissipation", "regularized", "relaxed", "sliding",
-            "penetration")}
+            "penetration", "projection_jumps")}
         self.residuals: list = []  # Newton residual histories of the last step
         self.on_step = on_step
         self.direction = cfg.loading.direction
@@ -761,6 +761,7 @@ class Stepper:
         h["sliding"].append(sliding)
         h["regularized"].append(self._inertia is not None)
         h["relaxed"].append(relaxed)
+        h["projection_jumps"].append(self.model.contact.take_step_jumps(cs.lam_bar > 0.0))
         if self.cfg.solver.store_fields:
             self.fields.append(self.model.expand(out.q, U))
         if self.on_step is not None:
@@ -1218,10 +1219,8 @@ class Stepper:
         ct = self.model.contact
         if not ct.jumps:
             return ""
-        active = self.cs.lam_bar > 0.0
         # with a reach (theory eq. 5.12) only the points within 2 g_r of the slave matter
-        near = 2.0 * ct.reach_gap if ct.reach_gap > 0 else np.inf
-        pts = [q for q in ct.jumps if active[ct.im[q]].any() and ct.jumps[q][3] < near]
+        pts = ct.jumps_that_matter({q: rec[3] for q, rec in ct.jumps.items()}, self.cs.lam_bar > 0.0)
         if not pts:
             return ""
         q = max(pts, key=lambda k: ct.jumps[k][0])
