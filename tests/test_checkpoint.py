@@ -92,6 +92,9 @@ def test_an_interrupted_run_resumed_from_its_checkpoint_repeats_the_uninterrupte
     resumed = simulate(resume=path)
     assert resumed.converged
     assert_same_run(resumed.steps, ref)
+    # the run's count of closest-point jumps goes on from the checkpoint
+    assert 0 < stopped.timings["n_projection_jumps"] < ref.timings["n_projection_jumps"]
+    assert resumed.timings["n_projection_jumps"] == ref.timings["n_projection_jumps"]
     assert resumed.wall_seconds > stopped.wall_seconds  # wall time adds up over the pieces
 
 

@@ -85,6 +85,7 @@ def save_checkpoint(stepper, path: str | Path, wall_seconds: float, status: str 
         "loop": None if st.loop is None else {**asdict(st.loop), "recent": [float(u) for u in st.loop.recent]},
         "relaxations": st.relaxations,
         "model_timings": dict(st.model.timings), "newton_timings": dict(st.newton.timings),
+        "projection_jumps": int(st.model.contact.n_jumps),
     }
     arrays["meta"] = np.frombuffer(json.dumps(meta, default=float).encode(), dtype=np.uint8)
     buf = io.BytesIO()
@@ -180,6 +181,8 @@ class Checkpoint:
         st.fallbacks = m["fallbacks"]
         st.relaxations = list(m["relaxations"])
         st.model.timings.update(m["model_timings"])
+        # the run's count goes on (a checkpoint of an earlier version did not keep it)
+        st.model.contact.n_jumps = int(m.get("projection_jumps", 0))
         st.newton.timings.update(m["newton_timings"])
         return None if m["loop"] is None else SlideLoop(**m["loop"])
 

@@ -320,7 +320,9 @@ class Contact:
         sample, as does a point where Newton meets D ≤ 0 (beyond a centre of curvature)
         or does not converge.
         """
-        bad = self._newton_normal(a, us, zeta, tol, maxit)
+        z_warm = zeta.copy()
+        failed = self._newton_normal(a, us, zeta, tol, maxit)
+        bad = failed.copy()
         z, cx, cy = self._sampled_curve(us, force=True)
         k = np.floor(a[:, 0] / self.W)
         xr = a[:, 0] - k * self.W
@@ -333,7 +335,10 @@ class Contact:
             zb = k[bad] + z[j[bad]]
             if self._newton_normal(a[bad], us, zb, tol, maxit).any():
                 raise FloatingPointError("closest-point projection onto the slave did not converge")
-            self._record_jumps(np.flatnonzero(bad), a[bad], us, zeta[bad], zb)
+            # where the foot was: the local closest point the warm start kept, or the warm
+            # start itself where Newton lost it there
+            z_was = np.where(failed[bad], z_warm[bad], zeta[bad])
+            self._record_jumps(np.flatnonzero(bad), a[bad], us, z_was, zb)
             zeta[bad] = zb
 
     def _reach(self, g):
@@ -349,20 +354,30 @@ class Contact:
         return psi, om, dom
 
     def _record_jumps(self, points, a, us, z_old, z_new):
-        """Keep the points whose closest point jumped to another part of the slave, more
-        than half a slave element away along it (theory §5.12), in :attr:`jumps`:
-        point → [count, and at its first jump: the distance between the two feet (µm),
-        the x of the new foot (µm) and the point's distance from it (µm)]."""
+        """Keep the points whose closest point jumped to another part of the slave (theory
+        §5.12) in :attr:`jumps`: point → [count, and at its first jump: the distance
+        between the two feet (µm), the x of the new foot (µm) and the point's distance from
+        it (µm)]. A jump moves the foot more than half a slave element along the slave
+        while the point's distance from its foot changes by less than a tenth of the
+        feet's separation: the two parts were nearly as far, and a small motion of the
+        point switched between them. A point whose foot moved far because the point did
+        (a long step, Newton's warm start lost) is nearer the new foot by about the
+        separation, and is not a jump."""
         far = np.abs(z_new - z_old) > 0.5 / self.slave.bx.n_elements
         if not far.any():
             return
+        points, a = points[far], a[far]
         (c_old,), _, _ = self._slave_curve(z_old[far], us, upto=0)
         (c_new,), _, _ = self._slave_curve(z_new[far], us, upto=0)
         dx = (c_new[:, 0] - c_old[:, 0] + 0.5 * self.W) % self.W - 0.5 * self.W  # periodic
         apart = np.hypot(dx, c_new[:, 1] - c_old[:, 1])
-        dist = np.hypot(*(a[far] - c_new).T)
-        self.n_jumps += int(far.sum())
-        for q, sep, x, d in zip(points[far], apart, c_new[:, 0], dist):
+        dist = np.hypot(*(a - c_new).T)
+        was = np.hypot(*(a - c_old).T)
+        switch = was - dist < 0.1 * apart
+        if not switch.any():
+            return
+        self.n_jumps += int(switch.sum())
+        for q, sep, x, d in zip(points[switch], apart[switch], c_new[switch, 0], dist[switch]):
             # the first jump of a point is the one nearest the converged state it left (later
             # iterates of a failing attempt may have wandered far)
             rec = self.jumps.setdefault(int(q), [0, float(sep), float(x % self.W), float(d)])

@@ -648,6 +648,7 @@ class Stepper:
         """Continue on another discretization of the same cell (e.g. traction top)."""
         u = self.model.expand(self.q, self.U)
         self.q = model.reduce(u)
+        model.contact.n_jumps += self.model.contact.n_jumps  # the run's count goes on
         self.newton = Newton(model, self.newton.tol, self.newton.max_iter, self.newton.force_scale,
                              timings=self.newton.timings)
         self._prev = None
