@@ -236,7 +236,8 @@ def test_a_point_crossing_a_valleys_axis_jumps_flanks_and_is_recorded():
     """Theory §5.12: above a valley's centre of curvature a point on its axis is as far
     from both flanks, so crossing the axis moves its closest point from one flank to
     the other. The distance stays continuous, the foot and the normal do not, and the
-    jump is recorded (Contact.jumps, for the stop message); below the centre of
+    jump is recorded (Contact.jumps, for the stop message), unlike a long move across
+    the axis, whose distance changes with the foot; below the centre of
     curvature the foot is unique and moves continuously, and nothing is recorded."""
     ct, _, _ = _pair()
     ct.projection = "normal"
@@ -269,6 +270,11 @@ def test_a_point_crossing_a_valleys_axis_jumps_flanks_and_is_recorded():
     assert nl @ nr < np.cos(np.radians(30.0))  # the normal is not
 
     ct.jumps.clear()
+    # a long move across the axis (a long step) also ends on the other flank, but nearer
+    # the new foot by about the feet's separation: no switch between equidistant parts
+    zf, _, _ = _valley_feet(ct, us, (-0.15, high), zl)
+    zg, _, _ = _valley_feet(ct, us, (0.15, high), zf)
+    assert zf < 0 < zg and abs(zg - zf) > 0.1 and ct.jumps == {}
     low = bottom[1] + 0.3 * radius  # below it: one foot, at the bottom
     zl, fl, _ = _valley_feet(ct, us, (-eps, low), 0.0)
     zr, fr, _ = _valley_feet(ct, us, (eps, low), zl)
