@@ -330,7 +330,16 @@ def test_a_failure_names_closest_points_that_jumped_under_active_nodes():
     cs.lam_bar[ct.im[q][0]] = 1.0
     why = Stepper._jump_clause(st)
     assert "(7 times) at x = 0.9739 µm" in why and "0.045 µm apart" in why and "§5.12" in why
-    assert "solver.contact_reach = 0.1" in why  # the option that takes such jumps out
+    assert "solver.contact_reach = 0.1 takes it out" in why  # the option that takes such jumps out
+    assert 0.2 * ct.h_min < 0.016  # ... as the point lies beyond 2 g_r of that reach
+    near = q + 1  # a second point, of the same node, 0.1 h_min from the slave: a reach keeps it
+    assert set(ct.im[near]) & set(ct.im[q])
+    ct.jumps[near] = [2, 0.03, 0.97, 0.1 * ct.h_min]
+    assert "would take 1 of them out of the residual" in Stepper._jump_clause(st)
+    del ct.jumps[q]
+    why = Stepper._jump_clause(st)
+    assert "of 1 contact point(s)" in why and "contact_reach" not in why  # no reach helps it
+    ct.jumps = {q: [7, 0.045, 0.9739, 0.016]}
     ct.reach_gap = 0.1  # µm: the point, 0.016 µm from the slave, is within 2 g_r
     why = Stepper._jump_clause(st)
     assert "(7 times)" in why and "contact_reach" not in why  # already on

@@ -1226,14 +1226,21 @@ class Stepper:
             return ""
         q = max(pts, key=lambda k: ct.jumps[k][0])
         n, apart, x, dist = ct.jumps[q]
+        hint = ""
+        if ct.reach_gap == 0:  # the points a reach of 0.1 h_min would take out: beyond 2 g_r
+            out = sum(ct.jumps[k][3] > 0.2 * ct.h_min for k in pts)
+            if out:
+                hint = ("; solver.contact_reach = 0.1 takes " + ("it out of the residual, as it lies"
+                        if out == 1 else f"all {out} out of the residual, as they lie")
+                        + " more than 0.2 h_min above the slave"
+                        if out == len(pts) else
+                        f"; solver.contact_reach = 0.1 would take {out} of them out of the residual (those "
+                        "more than 0.2 h_min above the slave), not the others")
         return (f"; in the attempts the closest point on the slave of {len(pts)} contact point(s) of active "
                 f"nodes jumped between parts of the slave, the most often ({n} times) at x = {x:.4g} µm, "
                 f"{dist:.2g} µm from the slave, between feet {apart:.2g} µm apart (across a valley): the "
                 "normal along which its node's pressure acts and its slip jump with it, so the residual is "
-                "discontinuous there and Newton may not settle (theory §5.12"
-                + ("" if ct.reach_gap > 0 else "; solver.contact_reach = 0.1 takes such points out of the "
-                   "residual where they lie more than 0.2 h_min above the slave")
-                + ")")
+                f"discontinuous there and Newton may not settle (theory §5.12{hint})")
 
     def _overhang_clause(self) -> str:
         """'; <the slave overhangs under the contact>' where, in the last converged state,
