@@ -120,10 +120,8 @@ def simulate(config: Config | None = None, progress: bool = False, threads: int 
                 save(status)
     h = stepper.history
     steps = {k: np.asarray(h[k], float) for k in STEP_FIELDS}
-    steps["newton_iterations"] = steps["newton_iterations"].astype(int)
-    steps["regularized"] = steps["regularized"].astype(int)
-    steps["relaxed"] = steps["relaxed"].astype(int)
-    steps["projection_jumps"] = steps["projection_jumps"].astype(int)
+    for k in ("newton_iterations", "regularized", "relaxed", "projection_jumps"):  # counts and flags
+        steps[k] = steps[k].astype(int)
     timings = dict(stepper.model.timings)
     timings.update(stepper.newton.timings)
     timings["n_projection_jumps"] = stepper.model.contact.n_jumps

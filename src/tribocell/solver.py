@@ -1229,12 +1229,14 @@ class Stepper:
         hint = ""
         if ct.reach_gap == 0:  # the points a reach of 0.1 h_min would take out: beyond 2 g_r
             out = sum(ct.jumps[k][3] > 0.2 * ct.h_min for k in pts)
-            if out:
-                hint = ("; solver.contact_reach = 0.1 takes " + ("it out of the residual, as it lies"
-                        if out == 1 else f"all {out} out of the residual, as they lie")
-                        + " more than 0.2 h_min above the slave"
-                        if out == len(pts) else
-                        f"; solver.contact_reach = 0.1 would take {out} of them out of the residual (those "
+            if out == 1 and len(pts) == 1:
+                hint = ("; solver.contact_reach = 0.1 takes it out of the residual, as it lies more than "
+                        "0.2 h_min above the slave")
+            elif out == len(pts):
+                hint = (f"; solver.contact_reach = 0.1 takes all {out} out of the residual, as they lie more "
+                        "than 0.2 h_min above the slave")
+            elif out:
+                hint = (f"; solver.contact_reach = 0.1 would take {out} of them out of the residual (those "
                         "more than 0.2 h_min above the slave), not the others")
         return (f"; in the attempts the closest point on the slave of {len(pts)} contact point(s) of active "
                 f"nodes jumped between parts of the slave, the most often ({n} times) at x = {x:.4g} µm, "
