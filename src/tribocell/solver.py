@@ -839,37 +839,52 @@ class Stepper:
             solvers = self._contact_solvers(sliding)
             if probe:
                 solvers, preds = solvers[:1], preds[:1]
-            for solver in solvers:
-                # Uzawa tries every predictor; the semi-smooth Newton, where it is one of
-                # two, only the one that leads (theory §7.9), after the state where
-                # Uzawa's augmentations stalled, if they did
-                tries = preds[:1] if solver == "semismooth" and len(solvers) > 1 else preds
-                if solver == "semismooth" and polish is not None:
-                    tries = [polish, *tries]
-                # the semi-smooth Newton after Uzawa gets a short budget (theory §7.9)
-                alternate = solver == "semismooth" and solvers[0] == "uzawa"
-                budget = self.cfg.solver.alternate_iterations if alternate else None
-                for kind, q_pred, mult in tries:
-                    # the transported predictor is near the solution: its corrections are limited
-                    self.newton.max_correction = lim if kind == "transported" and lim > 0 else None
-                    out, cs = self._attempt(q_pred, U, p, v_fixed is not None, mult, solver, budget)
-                    if out.converged and (late := self._time_error_exceeded(out)):
-                        # every predictor converges to this state: the step is too long
-                        return StepOutcome(out.q, out.ev, out.iterations, False, late, out.residuals)
-                    if out.converged:
-                        q_old = self.q
-                        self._commit(out, cs, U, p, sliding)
-                        self._prev = (q_old, key if v_fixed is None else 0.0, sliding)
-                        if sliding:
-                            self._lead, self._lead_solver = kind, solver
-                        if solver == "semismooth":
-                            t = self.newton.timings
-                            t["n_semismooth_steps"] = t.get("n_semismooth_steps", 0) + 1
-                        return out
-                    if solver == "uzawa" and polish is None and out.in_equilibrium:
-                        # only the multipliers did not settle: that state and its
-                        # multipliers are the best start there is
-                        polish = ("polished", out.q.copy(), (cs.lam_bar.copy(), cs.t_bar.copy()))
+
+            polished = []  # the polish after a leading semi-smooth Newton was tried
+
+            def plan():
+                """(solver, kind, q, multipliers, budget) of each attempt, in order; read
+                lazily, as where Uzawa stalls decides what follows"""
+                for i, solver in enumerate(solvers):
+                    # Uzawa tries every predictor; the semi-smooth Newton, where it is one of
+                    # two, only the one that leads (theory §7.9), after the state where
+                    # Uzawa's augmentations stalled, if they did
+                    tries = preds[:1] if solver == "semismooth" and len(solvers) > 1 else preds
+                    if solver == "semismooth" and polish is not None:
+                        tries = [polish, *tries]
+                    # the semi-smooth Newton after Uzawa gets a short budget (theory §7.9)
+                    alternate = solver == "semismooth" and solvers[0] == "uzawa"
+                    budget = self.cfg.solver.alternate_iterations if alternate else None
+                    for kind, q_pred, mult in tries:
+                        yield solver, kind, q_pred, mult, budget
+                        if solver == "uzawa" and i > 0 and polish is not None and not polished:
+                            # the semi-smooth Newton led and failed from the leading predictor:
+                            # it goes on from where Uzawa stalled at once, before Uzawa's
+                            # other predictors (theory §7.9)
+                            polished.append(True)
+                            yield "semismooth", *polish, self.cfg.solver.alternate_iterations
+
+            for solver, kind, q_pred, mult, budget in plan():
+                # the transported predictor is near the solution: its corrections are limited
+                self.newton.max_correction = lim if kind == "transported" and lim > 0 else None
+                out, cs = self._attempt(q_pred, U, p, v_fixed is not None, mult, solver, budget)
+                if out.converged and (late := self._time_error_exceeded(out)):
+                    # every predictor converges to this state: the step is too long
+                    return StepOutcome(out.q, out.ev, out.iterations, False, late, out.residuals)
+                if out.converged:
+                    q_old = self.q
+                    self._commit(out, cs, U, p, sliding)
+                    self._prev = (q_old, key if v_fixed is None else 0.0, sliding)
+                    if sliding:
+                        self._lead, self._lead_solver = kind, solver
+                    if solver == "semismooth":
+                        t = self.newton.timings
+                        t["n_semismooth_steps"] = t.get("n_semismooth_steps", 0) + 1
+                    return out
+                if solver == "uzawa" and polish is None and out.in_equilibrium:
+                    # only the multipliers did not settle: that state and its
+                    # multipliers are the best start there is
+                    polish = ("polished", out.q.copy(), (cs.lam_bar.copy(), cs.t_bar.copy()))
         finally:
             self.newton.inertia = None
             self.newton.damping = None
