@@ -147,16 +147,16 @@ def test_auto_solves_with_the_semismooth_newton_where_uzawa_fails(monkeypatch):
     assert diff[-1] < 1e-8
 
 
-def test_a_leading_semismooth_failure_polishes_where_uzawa_first_stalls(monkeypatch):
-    """After the semi-smooth Newton solved a step it leads the next one; where it fails
-    there, the first Uzawa attempt whose augmentations stall is followed at once by the
-    semi-smooth Newton from that state (theory §7.9), not by Uzawa's other predictors.
-    Every sliding Uzawa attempt that converges is turned into a stall (a failure in
-    equilibrium, as when its augmentations stop short of aug_tol), and every leading
-    semi-smooth attempt is made to fail."""
+
+def test_the_first_uzawa_stall_is_polished_at_once_and_leads_the_next_step(monkeypatch):
+    """Where Uzawa's augmentations stall, the semi-smooth Newton goes on from that state
+    at once, before Uzawa's other predictors; a step solved so is led next by Uzawa from
+    the predictor that stalled (theory §7.9). Every sliding Uzawa attempt that converges
+    is turned into a stall (a failure in equilibrium, as when its augmentations stop
+    short of aug_tol)."""
     base = cell(GENTLE, loading__passes=0.5)
     plain = simulate(base.with_overrides({"solver.contact_solver": "uzawa"}))
-    uzawa, solve = solver_module.solve_step, SemiSmooth.solve
+    uzawa = solver_module.solve_step
 
     def stalling(newton, q0, U, p, cs, *a, **k):
         out = uzawa(newton, q0, U, p, cs, *a, **k)
@@ -164,32 +164,31 @@ def test_a_leading_semismooth_failure_polishes_where_uzawa_first_stalls(monkeypa
             out.converged, out.in_equilibrium, out.reason = False, True, "made to stall"
         return out
 
-    def failing_lead(self, q0, U, p, cs, aug_tol, p_ref, v_fixed=False, max_iter=None):
-        if max_iter is None:  # it leads: the full budget
-            return solver_module.StepOutcome(q0, None, 0, False, "made to fail", [])
-        return solve(self, q0, U, p, cs, aug_tol, p_ref, v_fixed, max_iter)
-
     monkeypatch.setattr(solver_module, "solve_step", stalling)
-    monkeypatch.setattr(SemiSmooth, "solve", failing_lead)
-    log, attempt = [], Stepper._attempt
+    log, attempt = [], Stepper._attempt  # (U, solver, predictor, multipliers, outcome, lead)
 
     def logged(self, q_pred, U, p, v_fixed, multipliers=None, contact_solver=None, max_iter=None):
+        lead = (self._lead, self._lead_solver)
         out, cs = attempt(self, q_pred, U, p, v_fixed, multipliers, contact_solver, max_iter)
-        log.append((U, contact_solver, q_pred.copy(), multipliers, out))
+        if U != 0:
+            log.append((U, contact_solver, q_pred.copy(), multipliers, out, lead))
         return out, cs
 
     monkeypatch.setattr(Stepper, "_attempt", logged)
     r = simulate(base.with_overrides({"solver.contact_solver": "auto"}))
     assert r.converged
-    led = [i for i, a in enumerate(log) if a[1] == "semismooth" and a[4].reason == "made to fail"]
-    assert len(led) >= 3
-    for i in led:
-        # the next attempt is Uzawa's, from the leading predictor, and it stalls
-        U, solver, _, _, out = log[i + 1]
-        assert solver == "uzawa" and U == log[i][0] and out.reason == "made to stall"
-        # then the semi-smooth Newton from where it stalled, which solves the step
-        U2, solver2, q2, mult2, out2 = log[i + 2]
+    stalls = [i for i, a in enumerate(log) if a[4].reason == "made to stall"]
+    assert len(stalls) >= 4
+    for i in stalls:
+        U, _, _, _, out, _ = log[i]
+        # at once the semi-smooth Newton, from that state, and it solves the step
+        U2, solver2, q2, mult2, out2, _ = log[i + 1]
         assert solver2 == "semismooth" and U2 == U and np.array_equal(q2, out.q) and mult2 is not None
         assert out2.converged
+        if i + 2 < len(log):
+            # the next step is led by Uzawa, from a predictor (the one that stalled)
+            U3, solver3, _, _, _, lead = log[i + 2]
+            assert U3 != U and solver3 == "uzawa" and lead[1] == "uzawa"
+            assert lead[0] in ("transported", "extrapolated", "last", "rigid")
     # each step is polished from Uzawa's converged state: the signal is plain Uzawa's
     assert np.allclose(r["mfc"], plain["mfc"], rtol=0, atol=1e-8)

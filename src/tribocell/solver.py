@@ -840,27 +840,25 @@ class Stepper:
             if probe:
                 solvers, preds = solvers[:1], preds[:1]
 
-            polished = []  # the polish after a leading semi-smooth Newton was tried
+            polished = []  # the polish from where Uzawa stalled was tried
+            polish_from = None  # the predictor of that Uzawa attempt
 
             def plan():
                 """(solver, kind, q, multipliers, budget) of each attempt, in order; read
                 lazily, as where Uzawa stalls decides what follows"""
-                for i, solver in enumerate(solvers):
+                for solver in solvers:
                     # Uzawa tries every predictor; the semi-smooth Newton, where it is one of
-                    # two, only the one that leads (theory §7.9), after the state where
-                    # Uzawa's augmentations stalled, if they did
+                    # two, only the one that leads (theory §7.9)
                     tries = preds[:1] if solver == "semismooth" and len(solvers) > 1 else preds
-                    if solver == "semismooth" and polish is not None:
-                        tries = [polish, *tries]
                     # the semi-smooth Newton after Uzawa gets a short budget (theory §7.9)
                     alternate = solver == "semismooth" and solvers[0] == "uzawa"
                     budget = self.cfg.solver.alternate_iterations if alternate else None
                     for kind, q_pred, mult in tries:
                         yield solver, kind, q_pred, mult, budget
-                        if solver == "uzawa" and i > 0 and polish is not None and not polished:
-                            # the semi-smooth Newton led and failed from the leading predictor:
-                            # it goes on from where Uzawa stalled at once, before Uzawa's
-                            # other predictors (theory §7.9)
+                        if solver == "uzawa" and polish is not None and not polished:
+                            # the first state where Uzawa's augmentations stalled is the best
+                            # start there is: the semi-smooth Newton goes on from it at once,
+                            # before Uzawa's other predictors (theory §7.9)
                             polished.append(True)
                             yield "semismooth", *polish, self.cfg.solver.alternate_iterations
 
@@ -875,7 +873,11 @@ class Stepper:
                     q_old = self.q
                     self._commit(out, cs, U, p, sliding)
                     self._prev = (q_old, key if v_fixed is None else 0.0, sliding)
-                    if sliding:
+                    if sliding and kind == "polished":
+                        # solved by Uzawa and the polish: the next step goes the same way,
+                        # from the predictor whose augmentations stalled
+                        self._lead, self._lead_solver = polish_from, "uzawa"
+                    elif sliding:
                         self._lead, self._lead_solver = kind, solver
                     if solver == "semismooth":
                         t = self.newton.timings
@@ -885,6 +887,7 @@ class Stepper:
                     # only the multipliers did not settle: that state and its
                     # multipliers are the best start there is
                     polish = ("polished", out.q.copy(), (cs.lam_bar.copy(), cs.t_bar.copy()))
+                    polish_from = kind
         finally:
             self.newton.inertia = None
             self.newton.damping = None
