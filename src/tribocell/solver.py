@@ -839,13 +839,12 @@ class Stepper:
             solvers = self._contact_solvers(sliding)
             if probe:
                 solvers, preds = solvers[:1], preds[:1]
-
-            polished = []  # the polish from where Uzawa stalled was tried
-            polish_from = None  # the predictor of that Uzawa attempt
+            polish_from = None  # the predictor of the Uzawa attempt that stalled
 
             def plan():
                 """(solver, kind, q, multipliers, budget) of each attempt, in order; read
                 lazily, as where Uzawa stalls decides what follows"""
+                polished = False
                 for solver in solvers:
                     # Uzawa tries every predictor; the semi-smooth Newton, where it is one of
                     # two, only the one that leads (theory §7.9)
@@ -859,7 +858,7 @@ class Stepper:
                             # the first state where Uzawa's augmentations stalled is the best
                             # start there is: the semi-smooth Newton goes on from it at once,
                             # before Uzawa's other predictors (theory §7.9)
-                            polished.append(True)
+                            polished = True
                             yield "semismooth", *polish, self.cfg.solver.alternate_iterations
 
             for solver, kind, q_pred, mult, budget in plan():
