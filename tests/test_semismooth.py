@@ -147,7 +147,6 @@ def test_auto_solves_with_the_semismooth_newton_where_uzawa_fails(monkeypatch):
     assert diff[-1] < 1e-8
 
 
-
 def test_the_first_uzawa_stall_is_polished_at_once_and_leads_the_next_step(monkeypatch):
     """Where Uzawa's augmentations stall, the semi-smooth Newton goes on from that state
     at once, before Uzawa's other predictors; a step solved so is led next by Uzawa from
@@ -186,7 +185,7 @@ def test_the_first_uzawa_stall_is_polished_at_once_and_leads_the_next_step(monke
         assert solver2 == "semismooth" and U2 == U and np.array_equal(q2, out.q) and mult2 is not None
         assert out2.converged
         if i + 2 < len(log):
-            # the next step is led by Uzawa, from a predictor (the one that stalled)
+            # the next step is led by Uzawa, from a predictor, not from the polished state
             U3, solver3, _, _, _, lead = log[i + 2]
             assert U3 != U and solver3 == "uzawa" and lead[1] == "uzawa"
             assert lead[0] in ("transported", "extrapolated", "last", "rigid")
