@@ -310,3 +310,49 @@ def test_a_checkpoint_from_before_the_jump_record_resumes_with_its_steps_marked_
     assert r.converged and r.n_steps > first.n_steps
     jumps = r.steps["projection_jumps"]
     assert np.all(jumps[: first.n_steps] == -1) and np.all(jumps[first.n_steps :] >= 0)
+
+
+def test_a_guard_switched_on_as_the_last_resort_stays_on_in_the_resumed_run(tmp_path, monkeypatch):
+    """The guard the run switched on by itself (``solver.piercing_guard_fallback``,
+    theory §5.11) is part of the state: the resumed run goes on with it, and a resumed
+    config that sets ``solver.piercing_guard`` anew takes its place."""
+    from test_failures import _blocked_unguarded
+
+    from tribocell.model import Model
+
+    _blocked_unguarded(monkeypatch, 0.5)  # past 0.5 W only the guard passes
+    cfg = cell(GENTLE, solver__piercing_guard_fallback=1e-4, loading__passes=0.75)
+    path = tmp_path / CHECKPOINT_FILE
+    first = simulate(cfg, checkpoint=path)
+    assert first.converged and first["guarded"][-1], first.status
+    ck = load_checkpoint(path)
+    more = cfg.with_overrides({"loading.passes": 1.0})
+    for guard, depth in ((0.0, 1e-4), (0.2, 0.2)):  # as saved; set anew
+        c = more.with_overrides({"solver.piercing_guard": guard}).resolve()
+        st = Stepper(Model(c, top=c.loading.top), c)
+        ck.restore(st)
+        h = st.model.contact.h_min
+        assert st.model.contact.guard_depth == pytest.approx(depth * h)
+        assert st.guard_switched_at == pytest.approx(0.5 * cfg.cell.width)
+    r = simulate(more, resume=ck)
+    assert r.converged and r.n_steps > first.n_steps, r.status
+    new = slice(first.n_steps, None)
+    # guarded from the first resumed step, which needed no fallback: the guard was on
+    assert r["guarded"][new].all() and not r["regularized"][new].any()
+
+
+def test_a_checkpoint_from_before_the_guard_record_resumes_with_its_steps_marked_by_its_config(tmp_path):
+    cfg = cell(GENTLE, loading__passes=0.25, solver__piercing_guard=0.1)
+    path = tmp_path / CHECKPOINT_FILE
+    first = simulate(cfg, checkpoint=path)
+    assert first.converged and first["guarded"].all()
+    with np.load(path) as z:  # the same checkpoint as an earlier version wrote it
+        arrays = {k: z[k] for k in z.files if k != "h_guarded"}
+    meta = json.loads(arrays["meta"].tobytes().decode())
+    del meta["guard"], meta["guard_switched_at"]
+    arrays["meta"] = np.frombuffer(json.dumps(meta).encode(), dtype=np.uint8)
+    old = tmp_path / "old.npz"
+    np.savez(old, **arrays)
+    r = simulate(cfg.with_overrides({"loading.passes": 0.5}), resume=old)
+    assert r.converged and r.n_steps > first.n_steps
+    assert r["guarded"].all()  # the guard of its config, on throughout

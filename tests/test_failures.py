@@ -270,3 +270,50 @@ def test_a_step_that_fails_at_the_minimum_is_relaxed_to_the_quasi_static_equilib
     assert r.diagnostics["relaxations"][0]["pseudo_steps"] >= 1
     assert summarize(r)["afc"] == pytest.approx(mu, rel=1e-6)
 
+
+
+def _blocked_unguarded(monkeypatch, start):
+    """Make every sliding step past ``start`` W fail while the piercing guard is off."""
+    advance = solver_mod.Stepper.advance
+
+    def blocked(self, U, p, sliding, v_fixed=None, probe=False):
+        if sliding and U > start * self.W and self.model.contact.guard_depth == 0.0:
+            return solver_mod.StepOutcome(self.q, None, 0, False, "sabotaged", [])
+        return advance(self, U, p, sliding, v_fixed, probe)
+
+    monkeypatch.setattr(solver_mod.Stepper, "advance", blocked)
+
+
+def test_the_piercing_guard_is_switched_on_as_the_last_resort_and_marks_its_steps(monkeypatch):
+    # the gentle cell's converged contact points lie 3.2e-4 h_min inside the slave: a
+    # guard of δ = 1e-4 h_min acts on them, and is the only thing that passes U = 0.5 W
+    cfg = cell(GENTLE, solver__piercing_guard_fallback=1e-4, dynamics__fallback_hold=0.25)
+    ref = simulate(cfg)
+    assert ref.converged and ref["guarded"].sum() == 0
+    _blocked_unguarded(monkeypatch, 0.5)
+    r = simulate(cfg)
+    assert r.converged, r.status
+    U = r["slide"] / cfg.cell.width
+    guarded = r["guarded"].astype(bool)
+    # off up to the failure, then on to the end, from the last converged state
+    k = int(np.argmax(guarded))
+    assert guarded[k:].all() and not guarded[:k].any()
+    assert U[k - 1] <= 0.5 + 1e-12 and U[k] > 0.5
+    assert U[k - 1] == pytest.approx(0.5, abs=1e-9)  # nothing before the failure was lost
+    # the inertia fallback came first and failed too; the guard went on with inertia for
+    # a fallback's hold, then quasi-static
+    assert r["regularized"][k] and not r["regularized"][-1]
+    assert summary_dict(r)["guarded_steps"] == guarded.sum()
+    # the guard acts: at the end of the slide its deepest point is shallower than the
+    # unguarded run's (by 0.6 % here, as the mortar's weighted gaps hold the rest), not past δ
+    h = Model(cfg.resolve(), top="rigid").contact.h_min
+    assert r["slide"][-1] == pytest.approx(ref["slide"][-1])
+    assert 1e-4 * h < r["penetration"][-1] < (1 - 1e-3) * ref["penetration"][-1]
+
+
+def test_the_last_resort_guard_is_not_switched_on_where_it_would_change_nothing(monkeypatch):
+    # δ = 1e-2 h_min: no converged point is that deep, so the guard would change no state
+    _blocked_unguarded(monkeypatch, 0.5)
+    r = simulate(cell(GENTLE, solver__piercing_guard_fallback=1e-2))
+    assert r.status.startswith("step cut below the minimum (") and "piercing guard" not in r.status
+    assert r["guarded"].sum() == 0 and r["slide"].max() == pytest.approx(0.5 * r.config.cell.width)

@@ -41,6 +41,7 @@ def fake_result(config=None, status="converged", n_ramp=3, per_pass=16, snapshot
         "relaxed": np.zeros(t_over_T.size, dtype=np.int64),
         "penetration": np.full(t_over_T.size, 1e-4),
         "projection_jumps": (np.arange(t_over_T.size) % 7 == 3).astype(np.int64),
+        "guarded": np.zeros(t_over_T.size, dtype=np.int64),
     }
     return Result(config=config, steps=steps, sliding=sliding, status=status, wall_seconds=1.5,
                   timings={"assembly": 0.5}, snapshots=snapshots or {})
@@ -136,10 +137,25 @@ def test_the_signal_plot_marks_regularized_steps_and_projection_jumps(tmp_path):
         marked = {ln.get_label(): ln for ln in ax.get_lines()}
         np.testing.assert_array_equal(marked[f"inertia-regularized ({reg.sum()} steps)"].get_xdata(),
                                       r.steps["t_over_T"][reg])
+        assert "piercing guard on" not in labels
     r.steps["regularized"][:] = 0
     r.steps["projection_jumps"][:] = 0
     labels = [t.get_text() for t in plot_signal(r).get_legend().get_texts()]
     assert not any("steps)" in lab for lab in labels)
+
+
+def test_the_signal_plot_marks_where_the_guard_was_switched_on_midway(tmp_path):
+    """A guard switched on as the last resort (theory §5.11) gets a line at its first
+    guarded sliding step; a guard on throughout (solver.piercing_guard) gets none."""
+    r = fake_result(Config())
+    k = int(np.flatnonzero(r.sliding)[20])
+    r.steps["guarded"][k:] = 1
+    write_result(r, tmp_path)
+    for src in (r, read_result(tmp_path)):
+        lines = {ln.get_label(): ln for ln in plot_signal(src).get_lines()}
+        assert np.allclose(lines["piercing guard on"].get_xdata(), r.steps["t_over_T"][k])
+    r.steps["guarded"][:] = 1
+    assert "piercing guard on" not in {ln.get_label() for ln in plot_signal(r).get_lines()}
 
 
 # --- command line -------------------------------------------------------------

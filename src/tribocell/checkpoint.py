@@ -45,14 +45,17 @@ RESUMABLE = (
     "solver.slip_smoothing",  # the rounding acts only within δ of the Coulomb limit (theory eq. 5.5b)
     "solver.self_contact",  # zero while the slave's surface does not fold shut (theory §5.10)
     "solver.piercing_guard",  # zero while no contact point is deeper than its δ (theory §5.11)
+    "solver.piercing_guard_fallback",  # acts only where a run would stop
     "solver.contact_reach",  # acts only on points farther above the slave than g_r (theory §5.12)
 )
 
-_BOOL_FIELDS = ("sliding", "regularized", "relaxed")
+_BOOL_FIELDS = ("sliding", "regularized", "relaxed", "guarded")
 _INT_FIELDS = ("newton_iterations", "projection_jumps")
 #: per-step columns added after the checkpoint format began, and what an older
 #: checkpoint's steps get for them: −1, not recorded
-_LATER_FIELDS = {"projection_jumps": -1}
+#: (``guarded``: None, from the checkpoint's config, as no earlier version switched the
+#: guard on by itself)
+_LATER_FIELDS = {"projection_jumps": -1, "guarded": None}
 
 
 def _resumable(key: str) -> bool:
@@ -86,6 +89,9 @@ def save_checkpoint(stepper, path: str | Path, wall_seconds: float, status: str 
         "relaxations": st.relaxations,
         "model_timings": dict(st.model.timings), "newton_timings": dict(st.newton.timings),
         "projection_jumps": int(st.model.contact.n_jumps),
+        # the piercing guard in force (δ in h_min) and where it was switched on as the last resort
+        "guard": st.model.contact.guard_depth / st.model.contact.h_min,
+        "guard_switched_at": st.guard_switched_at,
     }
     arrays["meta"] = np.frombuffer(json.dumps(meta, default=float).encode(), dtype=np.uint8)
     buf = io.BytesIO()
@@ -172,7 +178,10 @@ class Checkpoint:
             raise ConfigError(f"cannot resume from {str(self.path)!r}: it has no history of {', '.join(missing)} "
                               f"(written by tribocell {m['tribocell_version']}, an earlier version)")
         for k in st.history:
-            values = a[f"h_{k}"] if f"h_{k}" in a else np.full(len(a["h_time"]), _LATER_FIELDS[k])
+            fill = _LATER_FIELDS.get(k)
+            if k == "guarded":
+                fill = self.config.solver.piercing_guard > 0.0
+            values = a[f"h_{k}"] if f"h_{k}" in a else np.full(len(a["h_time"]), fill)
             st.history[k] = [int(x) for x in values] if k in _INT_FIELDS else values.tolist()
         st.fields = [f.astype(float) for f in a["fields"]] if "fields" in a else []
         prev = m["prev"]
@@ -184,6 +193,11 @@ class Checkpoint:
         # the run's count goes on (a checkpoint of an earlier version did not keep it)
         st.model.contact.n_jumps = int(m.get("projection_jumps", 0))
         st.newton.timings.update(m["newton_timings"])
+        # a guard switched on as the last resort stays on, unless the resumed config sets
+        # solver.piercing_guard anew
+        st.guard_switched_at = m.get("guard_switched_at")
+        if st.guard_switched_at is not None and st.cfg.solver.piercing_guard == self.config.solver.piercing_guard:
+            ct.guard_depth = m["guard"] * ct.h_min
         return None if m["loop"] is None else SlideLoop(**m["loop"])
 
 

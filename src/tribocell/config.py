@@ -275,6 +275,11 @@ class Solver(_Model):
     #: which the mortar constraints on the weighted gaps let through between their
     #: points; 0 (default): off
     piercing_guard: Annotated[float, Field(ge=0, lt=1)] = 0.0
+    #: δ/h of the guard's last resort (theory §5.11): where a sliding run with the guard
+    #: off would stop (after the inertia fallback) and its last converged state has a
+    #: contact point deeper than δ in the slave, the guard is switched on from that
+    #: state for the rest of the run (result.nc ``guarded``); 0: never
+    piercing_guard_fallback: Annotated[float, Field(ge=0, lt=1)] = 0.1
     #: g_r/h of the contact's reach (theory §5.12), h the master's smallest element: a
     #: contact point more than g_r above the slave carries a share of its node's pressure
     #: and slip that falls from 1 at g_r to 0 at 2 g_r, so that a point over a valley,

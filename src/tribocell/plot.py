@@ -26,7 +26,8 @@ def _signal_data(obj) -> dict:
         passes = cfg.loading.passes
         steady = steady_mask(t, sliding, passes)
         mu, pressure, status = cfg.interface.mu, cfg.loading.pressure, obj.status
-        flags = {k: np.asarray(obj.steps[k]) for k in ("regularized", "projection_jumps") if k in obj.steps}
+        flags = {k: np.asarray(obj.steps[k]) for k in ("regularized", "projection_jumps", "guarded")
+                 if k in obj.steps}
     else:  # xarray Dataset from tribocell.store
         cfg = tomllib.loads(obj.attrs.get("config", ""))
         t, mfc = obj["t_over_T"].values, obj["mfc"].values
@@ -36,7 +37,7 @@ def _signal_data(obj) -> dict:
         mu = cfg.get("interface", {}).get("mu", float("nan"))
         pressure = cfg.get("loading", {}).get("pressure", float("nan"))
         status = obj.attrs.get("status", "?")
-        flags = {k: obj[k].values for k in ("regularized", "projection_jumps") if k in obj}
+        flags = {k: obj[k].values for k in ("regularized", "projection_jumps", "guarded") if k in obj}
     n = t.size
     return {
         "t": t[sliding],
@@ -50,13 +51,16 @@ def _signal_data(obj) -> dict:
         # closest points of active nodes jump across the slave (theory §5.12)
         "regularized": np.asarray(flags.get("regularized", np.zeros(n)))[sliding] > 0,
         "jumps": np.asarray(flags.get("projection_jumps", np.zeros(n)))[sliding] > 0,
+        # sliding steps with the piercing guard on (theory §5.11)
+        "guarded": np.asarray(flags.get("guarded", np.zeros(n)))[sliding] > 0,
     }
 
 
 def plot_signal(ds_or_result, ax: Axes | None = None) -> Axes:
     """MFC against t/T (sliding steps), AFC dashed, steady window shaded; the steps solved
     with inertia regularization and those where closest points jumped (result.nc
-    ``regularized``, ``projection_jumps``) are marked."""
+    ``regularized``, ``projection_jumps``) are marked, and where the piercing guard was
+    switched on midway (``guarded``) a dotted line."""
     if ax is None:
         fig = Figure(figsize=(6.4, 3.6), layout="constrained")
         FigureCanvasAgg(fig)
@@ -69,6 +73,9 @@ def plot_signal(ds_or_result, ax: Axes | None = None) -> Axes:
         m = d[key]
         if m.any():
             ax.plot(d["t"][m], d["mfc"][m], ls="none", label=f"{what} ({int(m.sum())} steps)", **style)
+    g = d["guarded"]
+    if g.any() and not g.all():  # switched on midway, as the last resort: from where
+        ax.axvline(d["t"][np.argmax(g)], ls=":", color="C2", lw=1.0, label="piercing guard on")
     if d["steady"].any():
         ts = d["t"][d["steady"]]
         ax.axvspan(ts[0], ts[-1], color="0.9", zorder=0, label="steady window")

@@ -28,6 +28,9 @@ STEP_FIELDS = (
     # points of the step's active contact nodes whose closest point on the slave jumped
     # to another part of it in the step's attempts (theory §5.12); −1: not recorded
     "projection_jumps",
+    # 1 where the piercing guard was on in the step (solver.piercing_guard, or switched on
+    # as the last resort by solver.piercing_guard_fallback, theory §5.11), else 0
+    "guarded",
 )
 
 

@@ -120,7 +120,7 @@ def simulate(config: Config | None = None, progress: bool = False, threads: int 
                 save(status)
     h = stepper.history
     steps = {k: np.asarray(h[k], float) for k in STEP_FIELDS}
-    for k in ("newton_iterations", "regularized", "relaxed", "projection_jumps"):  # counts and flags
+    for k in ("newton_iterations", "regularized", "relaxed", "projection_jumps", "guarded"):  # counts and flags
         steps[k] = steps[k].astype(int)
     timings = dict(stepper.model.timings)
     timings.update(stepper.newton.timings)

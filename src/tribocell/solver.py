@@ -604,7 +604,7 @@ class Stepper:
         self.history: dict[str, list] = {k: [] for k in (
             "time", "t_over_T", "slide", "normal_disp", "fx", "fy", "mfc", "newton_iterations",
             "contact_fraction", "pressure", "dissipation", "regularized", "relaxed", "sliding",
-            "penetration", "projection_jumps")}
+            "penetration", "projection_jumps", "guarded")}
         self.residuals: list = []  # Newton residual histories of the last step
         self.on_step = on_step
         self.direction = cfg.loading.direction
@@ -634,6 +634,9 @@ class Stepper:
         self.density: float | None = None  # kg/m³ of the inertia regularization, None: off
         #: slide of a relaxation in base steps (None: that of the failed step); a probe knob
         self.relax_jump: float | None = None
+        #: U where the piercing guard was switched on as the last resort (theory §5.11),
+        #: None where it was not
+        self.guard_switched_at: float | None = None
 
     @property
     def model(self) -> Model:
@@ -763,6 +766,7 @@ class Stepper:
         h["regularized"].append(self._inertia is not None)
         h["relaxed"].append(relaxed)
         h["projection_jumps"].append(self.model.contact.take_step_jumps(cs.lam_bar > 0.0))
+        h["guarded"].append(self.model.contact.guard_depth > 0.0)
         if self.cfg.solver.store_fields:
             self.fields.append(self.model.expand(out.q, U))
         if self.on_step is not None:
@@ -1194,14 +1198,48 @@ class Stepper:
                 if progress is not None:
                     progress(0.0)
                 continue
+            if self._switch_guard():
+                # the last resort (theory §5.11): on from the last converged state, in the
+                # mode of a fresh fallback where there is one (a given density stays)
+                if dyn.fallback and dyn.density is None:
+                    if not self.dynamic:
+                        self.set_dynamic(dyn.fallback_density)
+                        self.fallbacks += 1
+                    L.release_at = self.U + sgn * dyn.fallback_hold * self.W
+                L.dU = 16 * min_qs if self.dynamic else base
+                L.patience, L.grown = 2, False
+                if progress is not None:
+                    progress(0.0)
+                continue
             how = " with inertia regularization" if self.dynamic else ""
             where = f"at step {len(self.history['time'])}, {self.where()}"
             why = (self._compression_clause() + self._overhang_clause() + self._jump_clause()
-                   + self._stability_clause(min_step))
+                   + self._stability_clause(min_step) + self._guard_clause())
             if crawl:
                 raise SolverFailure(f"stalled{how} {where}: {self._crawl_window} converged steps advanced "
                                     f"less than one base step ({base:.3g} µm){why}")
             raise SolverFailure(f"step cut below the minimum ({min_step:.2e} µm){how} {where}: {out.reason}{why}")
+
+    def _switch_guard(self) -> bool:
+        """Switch the piercing guard on as the last resort before a sliding run stops
+        (``solver.piercing_guard_fallback``, theory §5.11): where it is off and the last
+        converged state has a contact point deeper than its δ, the only states the guard
+        changes. True where it was switched on."""
+        ct, g = self.model.contact, self.cfg.solver.piercing_guard_fallback
+        if g <= 0.0 or ct.guard_depth > 0.0 or not self.history["penetration"]:
+            return False
+        if not self.history["penetration"][-1] > g * ct.h_min:
+            return False
+        ct.guard_depth = g * ct.h_min
+        self.guard_switched_at = self.U
+        return True
+
+    def _guard_clause(self) -> str:
+        """'; <the guard was switched on at …>' where it was, as the last resort, or ''."""
+        if self.guard_switched_at is None:
+            return ""
+        return (f"; the piercing guard (δ = {self.model.contact.guard_depth:.3g} µm, "
+                f"solver.piercing_guard_fallback) was switched on at U = {self.guard_switched_at:.5g} µm")
 
     def _pierced(self, ev: Evaluation) -> str:
         """Why a converged ``ev`` is no solution: the slave pierces the master's surface

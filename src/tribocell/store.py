@@ -24,7 +24,8 @@ RESULT_FILE = "result.nc"
 SUMMARY_FILE = "summary.json"
 PLOT_FILE = "mfc.png"
 SUMMARY_KEYS = ("afc", "p2p", "converged", "n_steps", "newton_iterations", "wall_seconds", "status",
-                "regularized_steps", "relaxed_steps", "projection_jump_steps", "p2p_samples")
+                "regularized_steps", "relaxed_steps", "projection_jump_steps", "guarded_steps",
+                "p2p_samples")
 
 
 def result_to_dataset(result: Result) -> xr.Dataset:
@@ -119,6 +120,9 @@ def summary_dict(result: Result) -> dict:
         "relaxed_steps": int(np.sum(result.steps.get("relaxed", 0))),
         # steps in which closest points of active nodes jumped across the slave (theory §5.12)
         "projection_jump_steps": int(np.sum(np.asarray(result.steps.get("projection_jumps", 0)) > 0)),
+        # steps with the piercing guard on (theory §5.11): all, where solver.piercing_guard
+        # is set; those after it was switched on as the last resort; else none
+        "guarded_steps": int(np.sum(result.steps.get("guarded", 0))),
         # max − min of the steady steps themselves (p2p refines the extremes between steps)
         "p2p_samples": _finite_or_none(s["p2p_samples"]),
     }

@@ -33,6 +33,7 @@ UNITS = {
     "newton_iterations": "1",
     "regularized": "1",
     "relaxed": "1",
+    "guarded": "1",
     "projection_jumps": "1",
     "contact_fraction": "1",
     "penetration": "um",
