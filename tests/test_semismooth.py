@@ -191,3 +191,30 @@ def test_the_first_uzawa_stall_is_polished_at_once_and_leads_the_next_step(monke
             assert lead[0] in ("transported", "extrapolated", "last", "rigid")
     # each step is polished from Uzawa's converged state: the signal is plain Uzawa's
     assert np.allclose(r["mfc"], plain["mfc"], rtol=0, atol=1e-8)
+
+
+@pytest.mark.parametrize("contact_solver, in_ramp", [("uzawa", False), ("auto", True)])
+def test_a_stall_is_polished_only_where_the_semi_smooth_newton_may_run(monkeypatch, contact_solver, in_ramp):
+    """``"uzawa"`` is the augmentation loop alone, and approach and ramp steps use Uzawa
+    only (theory §7.9): a stall there is a failure of the attempt, not a start for the
+    semi-smooth Newton."""
+    uzawa = solver_module.solve_step
+
+    def stalling(newton, q0, U, p, cs, *a, **k):
+        out = uzawa(newton, q0, U, p, cs, *a, **k)
+        if (U == 0) == in_ramp and out.converged:
+            out.converged, out.in_equilibrium, out.reason = False, True, "made to stall"
+        return out
+
+    monkeypatch.setattr(solver_module, "solve_step", stalling)
+    solvers, attempt = [], Stepper._attempt
+
+    def logged(self, q_pred, U, p, v_fixed, multipliers=None, contact_solver=None, max_iter=None):
+        solvers.append(contact_solver)
+        return attempt(self, q_pred, U, p, v_fixed, multipliers, contact_solver, max_iter)
+
+    monkeypatch.setattr(Stepper, "_attempt", logged)
+    r = simulate(cell(GENTLE, loading__passes=0.25, solver__contact_solver=contact_solver,
+                      dynamics__fallback=False, solver__piercing_guard_fallback=0.0))
+    assert not r.converged and np.all(r["slide"] == 0)  # stopped at the first stalled step
+    assert "semismooth" not in solvers and r.timings.get("n_semismooth_steps", 0) == 0

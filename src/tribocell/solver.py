@@ -841,6 +841,9 @@ class Stepper:
         polish = None  # (kind, q, multipliers) where Uzawa's augmentations stalled
         try:
             solvers = self._contact_solvers(sliding)
+            # a stall is polished where the semi-smooth Newton is one of the step's solvers
+            # ("auto", sliding), in a probe too; not in "uzawa", the approach or the ramp
+            may_polish = "semismooth" in solvers
             if probe:
                 solvers, preds = solvers[:1], preds[:1]
             polish_from = None  # the predictor of the Uzawa attempt that stalled
@@ -886,7 +889,7 @@ class Stepper:
                         t = self.newton.timings
                         t["n_semismooth_steps"] = t.get("n_semismooth_steps", 0) + 1
                     return out
-                if solver == "uzawa" and polish is None and out.in_equilibrium:
+                if solver == "uzawa" and may_polish and polish is None and out.in_equilibrium:
                     # only the multipliers did not settle: that state and its
                     # multipliers are the best start there is
                     polish = ("polished", out.q.copy(), (cs.lam_bar.copy(), cs.t_bar.copy()))
