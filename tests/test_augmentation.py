@@ -63,3 +63,37 @@ def test_a_node_switching_state_forever_still_fails_the_step():
     out = solve_step(newton, np.zeros(1), 0.0, 1.0, _state(), aug_tol=1e-4, max_aug=30, p_ref=1.0)
     assert not out.converged
     assert "augmentations" in out.reason
+
+
+def _run(rho, burst=(), foresee=False, scale=1.0):
+    newton = _MapNewton(rho, burst)
+    cs = _state()
+    cs.lam_bar[:] = LAM_STAR + scale * (cs.lam_bar - LAM_STAR)
+    out = solve_step(newton, np.zeros(1), 0.0, 1.0, cs, aug_tol=1e-4, max_aug=30, p_ref=1.0,
+                     foresee_stall=foresee)
+    return out, newton.calls, cs.lam_bar
+
+
+def test_a_stall_foreseen_ends_the_loop_early_and_only_where_it_would_not_converge():
+    """With a polish to follow (theory §7.9), the loop stops as stalled once its rate
+    would need more than twice its 30 augmentations. Over contraction rates from −0.5 to
+    0.99 (and the growing burst of the test above), every loop that converges within 30
+    converges the same with the foresight, in as many augmentations to the same
+    multipliers; the slow ones it stops are loops that do not converge within 30. For
+    the rates the multipliers start 0.1 MPa from the fixed point (50 times the test
+    above), so that the first change of the slow loops is 10⁻³."""
+    early = 0
+    cases = [(rho, (), 50.0) for rho in np.linspace(-0.5, 0.99, 40)]
+    cases += [(rho, [1e-3 * (1.3 ** k) * (-1) ** k for k in range(5)], 1.0) for rho in (-0.3, 0.5)]
+    for rho, burst, scale in cases:
+        plain, n_plain, lam_plain = _run(rho, list(burst), scale=scale)
+        fore, n_fore, lam_fore = _run(rho, list(burst), foresee=True, scale=scale)
+        if plain.converged:
+            assert fore.converged and n_fore == n_plain, rho
+            np.testing.assert_array_equal(lam_fore, lam_plain)
+        else:
+            assert n_plain == 30 and not fore.converged and fore.in_equilibrium
+            if n_fore < 30:
+                early += 1
+                assert "augmentations stall" in fore.reason and n_fore >= 9
+    assert early >= 3  # the slowest rates are stopped, after 9 or more augmentations

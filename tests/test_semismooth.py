@@ -116,8 +116,8 @@ def test_auto_solves_with_the_semismooth_newton_where_uzawa_fails(monkeypatch):
     monkeypatch.setattr(SemiSmooth, "solve", spy)
     log, attempt = [], Stepper._attempt  # (solver, predictor, multipliers, outcome, its multipliers)
 
-    def logged(self, q_pred, U, p, v_fixed, multipliers=None, contact_solver=None, max_iter=None):
-        out, cs = attempt(self, q_pred, U, p, v_fixed, multipliers, contact_solver, max_iter)
+    def logged(self, q_pred, U, p, v_fixed, multipliers=None, contact_solver=None, max_iter=None, **kw):
+        out, cs = attempt(self, q_pred, U, p, v_fixed, multipliers, contact_solver, max_iter, **kw)
         log.append((contact_solver, q_pred.copy(), multipliers, out, cs.lam_bar.copy(), cs.t_bar.copy()))
         return out, cs
 
@@ -166,9 +166,9 @@ def test_the_first_uzawa_stall_is_polished_at_once_and_leads_the_next_step(monke
     monkeypatch.setattr(solver_module, "solve_step", stalling)
     log, attempt = [], Stepper._attempt  # (U, solver, predictor, multipliers, outcome, lead)
 
-    def logged(self, q_pred, U, p, v_fixed, multipliers=None, contact_solver=None, max_iter=None):
+    def logged(self, q_pred, U, p, v_fixed, multipliers=None, contact_solver=None, max_iter=None, **kw):
         lead = (self._lead, self._lead_solver)
-        out, cs = attempt(self, q_pred, U, p, v_fixed, multipliers, contact_solver, max_iter)
+        out, cs = attempt(self, q_pred, U, p, v_fixed, multipliers, contact_solver, max_iter, **kw)
         if U != 0:
             log.append((U, contact_solver, q_pred.copy(), multipliers, out, lead))
         return out, cs
@@ -209,9 +209,9 @@ def test_a_stall_is_polished_only_where_the_semi_smooth_newton_may_run(monkeypat
     monkeypatch.setattr(solver_module, "solve_step", stalling)
     solvers, attempt = [], Stepper._attempt
 
-    def logged(self, q_pred, U, p, v_fixed, multipliers=None, contact_solver=None, max_iter=None):
+    def logged(self, q_pred, U, p, v_fixed, multipliers=None, contact_solver=None, max_iter=None, **kw):
         solvers.append(contact_solver)
-        return attempt(self, q_pred, U, p, v_fixed, multipliers, contact_solver, max_iter)
+        return attempt(self, q_pred, U, p, v_fixed, multipliers, contact_solver, max_iter, **kw)
 
     monkeypatch.setattr(Stepper, "_attempt", logged)
     r = simulate(cell(GENTLE, loading__passes=0.25, solver__contact_solver=contact_solver,

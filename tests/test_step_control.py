@@ -119,7 +119,7 @@ def test_a_probe_costs_one_solve_and_a_full_step_every_predictor(monkeypatch):
     st = Stepper(Model(cfg, top="rigid"), cfg)
     calls = []
 
-    def attempt(self, q_pred, U, p, v_fixed, multipliers=None, contact_solver=None, max_iter=None):
+    def attempt(self, q_pred, U, p, v_fixed, multipliers=None, contact_solver=None, max_iter=None, **kw):
         calls.append(contact_solver)
         return SimpleNamespace(converged=False, in_equilibrium=False, reason="scripted"), None
 

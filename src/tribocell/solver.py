@@ -385,13 +385,22 @@ class StepOutcome:
     in_equilibrium: bool = False
 
 
-def solve_step(newton: Newton, q0, U, p, cs, aug_tol, max_aug, p_ref, v_fixed=False) -> StepOutcome:
+#: augmentations before a stall may be foreseen, and the window its rate is taken over
+STALL_AFTER, STALL_WINDOW = 9, 3
+
+
+def solve_step(newton: Newton, q0, U, p, cs, aug_tol, max_aug, p_ref, v_fixed=False,
+               foresee_stall=False) -> StepOutcome:
     """Augmented Lagrangian step: Newton with fixed multipliers, then update them (Uzawa).
 
     Converged when no multiplier changes by more than ``aug_tol`` (relative to p̄, resp.
     p̄·W for the tangential one) between two augmentations.
+
+    ``foresee_stall``: where a polish would follow a stall (theory §7.9), the loop stops
+    as stalled once the rate of the last :data:`STALL_WINDOW` changes, kept up, would
+    need more than twice ``max_aug`` augmentations in all to reach ``aug_tol``.
     """
-    total, hist = 0, []
+    total, hist, changes = 0, [], []
     q = q0
     W = newton.model.W
     omega, d_prev, slow = 1.0, np.inf, 0
@@ -433,6 +442,13 @@ def solve_step(newton: Newton, q0, U, p, cs, aug_tol, max_aug, p_ref, v_fixed=Fa
         cs.t_bar[:] = np.clip(cs.t_bar + w * (c.t - cs.t_bar), -lim, lim)
         if converged:
             return StepOutcome(q, nr.ev, total, True, "", hist)
+        changes.append(d)
+        if foresee_stall and k + 1 >= STALL_AFTER:
+            rate = (d / changes[-1 - STALL_WINDOW]) ** (1.0 / STALL_WINDOW)
+            if rate >= 1.0 or k + 1 + np.log(aug_tol / d) / np.log(rate) > 2 * max_aug:
+                return StepOutcome(q, nr.ev, total, False,
+                                   f"augmentations stall (multiplier change {d:.2e} after {k + 1}, falling "
+                                   f"by {rate:.3g} per augmentation)", hist, True)
     return StepOutcome(q, nr.ev, total, False,
                        f"augmentations did not converge in {max_aug} (multiplier change "
                        f"{d:.2e} > {aug_tol:.0e})", hist, True)
@@ -709,10 +725,12 @@ class Stepper:
         return f"U = {self.U:.5g} µm, V = {self.model.normal_disp(self.q):.5g} µm, p = {self.p:.4g} MPa"
 
     # ------------------------------------------------------------ one step
-    def _attempt(self, q_pred, U, p, v_fixed, multipliers=None, contact_solver=None, max_iter=None):
+    def _attempt(self, q_pred, U, p, v_fixed, multipliers=None, contact_solver=None, max_iter=None,
+                 foresee_stall=False):
         """One solve of the step from ``q_pred`` on a copy of the contact state, with
         ``contact_solver`` (None: the first of :meth:`_contact_solvers`); ``max_iter``
-        bounds a semi-smooth solve. A converged state the slave pierces is returned as a
+        bounds a semi-smooth solve, ``foresee_stall`` (a polish follows a stall) lets
+        Uzawa stop as stalled before its last augmentation (:func:`solve_step`). A converged state the slave pierces is returned as a
         failure with that reason (theory §7.4) and counted in ``n_pierced``."""
         cs = self.cs.copy()
         if multipliers is not None:  # the predictor brings its own multiplier estimates
@@ -727,7 +745,8 @@ class Stepper:
             self._ssn.linear.reanalyse()
             out = self._ssn.solve(q_pred, U, p, cs, s.aug_tol, self.p_bar, v_fixed, max_iter=max_iter)
         else:
-            out = solve_step(self.newton, q_pred, U, p, cs, s.aug_tol, s.max_augmentations, self.p_bar, v_fixed)
+            out = solve_step(self.newton, q_pred, U, p, cs, s.aug_tol, s.max_augmentations, self.p_bar, v_fixed,
+                             foresee_stall)
         if out.converged and (pierced := self._pierced(out.ev)):
             t = self.newton.timings
             t["n_pierced"] = t.get("n_pierced", 0) + 1
@@ -871,7 +890,10 @@ class Stepper:
             for solver, kind, q_pred, mult, budget in plan():
                 # the transported predictor is near the solution: its corrections are limited
                 self.newton.max_correction = lim if kind == "transported" and lim > 0 else None
-                out, cs = self._attempt(q_pred, U, p, v_fixed is not None, mult, solver, budget)
+                # the first stall is polished: Uzawa need not spend its last augmentations on it
+                foresee = solver == "uzawa" and may_polish and polish is None
+                out, cs = self._attempt(q_pred, U, p, v_fixed is not None, mult, solver, budget,
+                                        foresee_stall=foresee)
                 if out.converged and (late := self._time_error_exceeded(out)):
                     # every predictor converges to this state: the step is too long
                     return StepOutcome(out.q, out.ev, out.iterations, False, late, out.residuals)
