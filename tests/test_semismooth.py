@@ -150,9 +150,10 @@ def test_auto_solves_with_the_semismooth_newton_where_uzawa_fails(monkeypatch):
 def test_the_first_uzawa_stall_is_polished_at_once_and_leads_the_next_step(monkeypatch):
     """Where Uzawa's augmentations stall, the semi-smooth Newton goes on from that state
     at once, before Uzawa's other predictors; a step solved so is led next by Uzawa from
-    the predictor that stalled (theory §7.9). Every sliding Uzawa attempt that converges
-    is turned into a stall (a failure in equilibrium, as when its augmentations stop
-    short of aug_tol)."""
+    the predictor that stalled, which hands over to the polish after POLISH_EARLY
+    augmentations (theory §7.9). Every sliding Uzawa attempt that converges is turned
+    into a stall (a failure in equilibrium, as when its augmentations stop short of
+    aug_tol)."""
     base = cell(GENTLE, loading__passes=0.5)
     plain = simulate(base.with_overrides({"solver.contact_solver": "uzawa"}))
     uzawa = solver_module.solve_step
@@ -167,7 +168,7 @@ def test_the_first_uzawa_stall_is_polished_at_once_and_leads_the_next_step(monke
     log, attempt = [], Stepper._attempt  # (U, solver, predictor, multipliers, outcome, lead)
 
     def logged(self, q_pred, U, p, v_fixed, multipliers=None, contact_solver=None, max_iter=None, **kw):
-        lead = (self._lead, self._lead_solver)
+        lead = (self._lead, self._lead_solver, kw.get("max_aug"))
         out, cs = attempt(self, q_pred, U, p, v_fixed, multipliers, contact_solver, max_iter, **kw)
         if U != 0:
             log.append((U, contact_solver, q_pred.copy(), multipliers, out, lead))
@@ -176,8 +177,9 @@ def test_the_first_uzawa_stall_is_polished_at_once_and_leads_the_next_step(monke
     monkeypatch.setattr(Stepper, "_attempt", logged)
     r = simulate(base.with_overrides({"solver.contact_solver": "auto"}))
     assert r.converged
-    stalls = [i for i, a in enumerate(log) if a[4].reason == "made to stall"]
+    stalls = [i for i, a in enumerate(log) if a[1] == "uzawa" and a[4].in_equilibrium]
     assert len(stalls) >= 4
+    assert log[stalls[0]][5][2] is None  # no step polished yet: the whole budget
     for i in stalls:
         U, _, _, _, out, _ = log[i]
         # at once the semi-smooth Newton, from that state, and it solves the step
@@ -185,11 +187,13 @@ def test_the_first_uzawa_stall_is_polished_at_once_and_leads_the_next_step(monke
         assert solver2 == "semismooth" and U2 == U and np.array_equal(q2, out.q) and mult2 is not None
         assert out2.converged
         if i + 2 < len(log):
-            # the next step is led by Uzawa, from a predictor, not from the polished state
-            U3, solver3, _, _, _, lead = log[i + 2]
-            assert U3 != U and solver3 == "uzawa" and lead[1] == "uzawa"
+            # the next step is led by Uzawa, from a predictor, not from the polished state,
+            # with POLISH_EARLY augmentations before the polish takes over
+            U3, solver3, _, _, out3, lead = log[i + 2]
+            assert U3 != U and solver3 == "uzawa" and lead[1] == "polished"
             assert lead[0] in ("transported", "extrapolated", "last", "rigid")
-    # each step is polished from Uzawa's converged state: the signal is plain Uzawa's
+            assert lead[2] == solver_module.POLISH_EARLY and len(out3.residuals) <= lead[2]
+    # each step is polished from Uzawa's state: the signal is plain Uzawa's
     assert np.allclose(r["mfc"], plain["mfc"], rtol=0, atol=1e-8)
 
 

@@ -387,6 +387,9 @@ class StepOutcome:
 
 #: augmentations before a stall may be foreseen, and the window its rate is taken over
 STALL_AFTER, STALL_WINDOW = 9, 3
+#: augmentations of the first Uzawa attempt of a sliding step after one the polish solved,
+#: before the polish takes over (theory §7.9)
+POLISH_EARLY = 3
 
 
 def solve_step(newton: Newton, q0, U, p, cs, aug_tol, max_aug, p_ref, v_fixed=False,
@@ -616,7 +619,9 @@ class Stepper:
         self.p = 0.0
         self._prev = None  # (q, load parameter increment) of the previous step
         self._lead: str | None = None  # kind of predictor that solved the last sliding step
-        self._lead_solver = "uzawa"  # contact solver that solved it (contact_solver "auto")
+        #: contact solver that solved it (contact_solver "auto"); "polished": Uzawa, then the
+        #: semi-smooth Newton from where its augmentations stalled
+        self._lead_solver = "uzawa"
         self.history: dict[str, list] = {k: [] for k in (
             "time", "t_over_T", "slide", "normal_disp", "fx", "fy", "mfc", "newton_iterations",
             "contact_fraction", "pressure", "dissipation", "regularized", "relaxed", "sliding",
@@ -726,11 +731,12 @@ class Stepper:
 
     # ------------------------------------------------------------ one step
     def _attempt(self, q_pred, U, p, v_fixed, multipliers=None, contact_solver=None, max_iter=None,
-                 foresee_stall=False):
+                 foresee_stall=False, max_aug=None):
         """One solve of the step from ``q_pred`` on a copy of the contact state, with
         ``contact_solver`` (None: the first of :meth:`_contact_solvers`); ``max_iter``
         bounds a semi-smooth solve, ``foresee_stall`` (a polish follows a stall) lets
-        Uzawa stop as stalled before its last augmentation (:func:`solve_step`). A converged state the slave pierces is returned as a
+        Uzawa stop as stalled before its last augmentation (:func:`solve_step`), and
+        ``max_aug`` replaces ``solver.max_augmentations``. A converged state the slave pierces is returned as a
         failure with that reason (theory §7.4) and counted in ``n_pierced``."""
         cs = self.cs.copy()
         if multipliers is not None:  # the predictor brings its own multiplier estimates
@@ -745,8 +751,8 @@ class Stepper:
             self._ssn.linear.reanalyse()
             out = self._ssn.solve(q_pred, U, p, cs, s.aug_tol, self.p_bar, v_fixed, max_iter=max_iter)
         else:
-            out = solve_step(self.newton, q_pred, U, p, cs, s.aug_tol, s.max_augmentations, self.p_bar, v_fixed,
-                             foresee_stall)
+            out = solve_step(self.newton, q_pred, U, p, cs, s.aug_tol, max_aug or s.max_augmentations, self.p_bar,
+                             v_fixed, foresee_stall)
         if out.converged and (pierced := self._pierced(out.ev)):
             t = self.newton.timings
             t["n_pierced"] = t.get("n_pierced", 0) + 1
@@ -890,10 +896,12 @@ class Stepper:
             for solver, kind, q_pred, mult, budget in plan():
                 # the transported predictor is near the solution: its corrections are limited
                 self.newton.max_correction = lim if kind == "transported" and lim > 0 else None
-                # the first stall is polished: Uzawa need not spend its last augmentations on it
+                # the first stall is polished: Uzawa need not spend its last augmentations on
+                # it, and after a step the polish solved it hands over after a few (§7.9)
                 foresee = solver == "uzawa" and may_polish and polish is None
+                early = foresee and self._lead_solver == "polished"
                 out, cs = self._attempt(q_pred, U, p, v_fixed is not None, mult, solver, budget,
-                                        foresee_stall=foresee)
+                                        foresee_stall=foresee, max_aug=POLISH_EARLY if early else None)
                 if out.converged and (late := self._time_error_exceeded(out)):
                     # every predictor converges to this state: the step is too long
                     return StepOutcome(out.q, out.ev, out.iterations, False, late, out.residuals)
@@ -903,8 +911,8 @@ class Stepper:
                     self._prev = (q_old, key if v_fixed is None else 0.0, sliding)
                     if sliding and kind == "polished":
                         # solved by Uzawa and the polish: the next step goes the same way,
-                        # from the predictor whose augmentations stalled
-                        self._lead, self._lead_solver = polish_from, "uzawa"
+                        # from the predictor whose augmentations stalled, and polishes early
+                        self._lead, self._lead_solver = polish_from, "polished"
                     elif sliding:
                         self._lead, self._lead_solver = kind, solver
                     if solver == "semismooth":
