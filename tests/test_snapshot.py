@@ -65,7 +65,8 @@ def test_snapshot_every_keeps_every_kth_step_and_the_last():
     n = 9
     steps = {k: np.zeros(n) for k in ("time", "t_over_T", "slide", "normal_disp", "fx", "fy", "mfc",
                                       "newton_iterations", "contact_fraction", "pressure", "dissipation",
-                                      "regularized", "relaxed", "penetration", "projection_jumps")}
+                                      "regularized", "relaxed", "penetration", "projection_jumps",
+                                      "guarded")}
     u = np.arange(n * 5, dtype=float).reshape(n, 5)
     data = result_to_dataset(Result(cfg, steps, np.ones(n, bool), snapshots={"u": u}))
     assert data["snapshot_step"].values.tolist() == [0, 4, 8]
