@@ -7,7 +7,9 @@ or ``--set`` say otherwise). The table prints, per case, whether the run complet
 many steps needed inertia regularization or a snap relaxation (theory §7.11), how many
 the semi-smooth Newton solved (``solver.contact_solver = "auto"``, the default, theory §7.9),
 how many had closest points of active contact nodes jump across the slave (``jumps``,
-theory §5.12), the wall time, AFC/P2P and, for a run that stopped, its verdict (theory §7.10: collapse,
+theory §5.12), how many had the piercing guard on (``guarded``: all with
+``solver.piercing_guard``, or those after it was switched on as the last resort,
+theory §5.11), the wall time, AFC/P2P and, for a run that stopped, its verdict (theory §7.10: collapse,
 a state near inversion; else for a sliding failure the stability of its last state:
 snap, stick-slip snap or numerical failure).
 
@@ -101,14 +103,15 @@ def main(argv=None):
                  if not (args.homogeneous and any(k.startswith("master.particle") for k in over))]
     w = max(len(label) for label, _ in cases)
     print(f"{'case':<{w}} {'completed':>9} {'regularized':>11} {'relaxed':>7} {'semi-smooth':>11} {'jumps':>6} "
-          f"{'wall s':>8} {'AFC':>9} {'P2P':>9} {'failure':>10}  status")
+          f"{'guarded':>7} {'wall s':>8} {'AFC':>9} {'P2P':>9} {'failure':>10}  status")
     for label, over in cases:
         if args.only and label not in args.only:
             continue
         try:
             cfg = base.with_overrides(over)
         except ConfigError as err:  # e.g. a particle the case's geometry rejects
-            print(f"{label:<{w}} {'invalid':>9} {'':>11} {'':>7} {'':>11} {'':>6} {'':>8} {'':>9} {'':>9} {'':>10}  {err}")
+            print(f"{label:<{w}} {'invalid':>9} {'':>11} {'':>7} {'':>11} {'':>6} {'':>7} {'':>8} {'':>9} {'':>9} "
+                  f"{'':>10}  {err}")
             continue
         t0 = time.perf_counter()
         with time_limit(args.timeout):
@@ -123,10 +126,12 @@ def main(argv=None):
         n_ssn = int(r.timings.get("n_semismooth_steps", 0))  # contact_solver "auto" (theory §7.9)
         # steps whose attempts had closest points of active nodes jump (theory §5.12)
         n_jump = int((r.steps["projection_jumps"] > 0).sum())
+        # steps with the piercing guard on, e.g. switched on as the last resort (theory §5.11)
+        n_guard = int(r.steps["guarded"].sum())
         row = (label, r.converged, n_reg, time.perf_counter() - t0, s["afc"], s["p2p"], r.status, n_rel, n_ssn)
         rows.append(row)
-        print(f"{label:<{w}} {'yes' if r.converged else 'no':>9} {n_reg:>11d} {n_rel:>7d} {n_ssn:>11d} {n_jump:>6d} {row[3]:8.1f} "
-              f"{s['afc']:9.5f} {s['p2p']:9.5f} {_verdict(r):>10}  {r.status}", flush=True)
+        print(f"{label:<{w}} {'yes' if r.converged else 'no':>9} {n_reg:>11d} {n_rel:>7d} {n_ssn:>11d} {n_jump:>6d} "
+              f"{n_guard:>7d} {row[3]:8.1f} {s['afc']:9.5f} {s['p2p']:9.5f} {_verdict(r):>10}  {r.status}", flush=True)
     done = sum(r[1] for r in rows)
     print(f"\n{done}/{len(rows)} completed, {sum(r[2] for r in rows)} regularized, "
           f"{sum(r[7] for r in rows)} relaxed and {sum(r[8] for r in rows)} semi-smooth steps in all")
