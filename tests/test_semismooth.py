@@ -168,7 +168,7 @@ def test_the_first_uzawa_stall_is_polished_at_once_and_leads_the_next_step(monke
     log, attempt = [], Stepper._attempt  # (U, solver, predictor, multipliers, outcome, lead)
 
     def logged(self, q_pred, U, p, v_fixed, multipliers=None, contact_solver=None, max_iter=None, **kw):
-        lead = (self._lead, self._lead_solver, kw.get("max_aug"))
+        lead = (self._lead, self._lead_solver, kw.get("max_aug"), kw.get("foresee_stall"))
         out, cs = attempt(self, q_pred, U, p, v_fixed, multipliers, contact_solver, max_iter, **kw)
         if U != 0:
             log.append((U, contact_solver, q_pred.copy(), multipliers, out, lead))
@@ -180,6 +180,8 @@ def test_the_first_uzawa_stall_is_polished_at_once_and_leads_the_next_step(monke
     stalls = [i for i, a in enumerate(log) if a[1] == "uzawa" and a[4].in_equilibrium]
     assert len(stalls) >= 4
     assert log[stalls[0]][5][2] is None  # no step polished yet: the whole budget
+    # the first Uzawa attempt of each step, whose stall the polish takes, may foresee it
+    assert all(log[i][5][3] for i in stalls)
     for i in stalls:
         U, _, _, _, out, _ = log[i]
         # at once the semi-smooth Newton, from that state, and it solves the step
@@ -211,10 +213,11 @@ def test_a_stall_is_polished_only_where_the_semi_smooth_newton_may_run(monkeypat
         return out
 
     monkeypatch.setattr(solver_module, "solve_step", stalling)
-    solvers, attempt = [], Stepper._attempt
+    solvers, foresee, attempt = [], [], Stepper._attempt
 
     def logged(self, q_pred, U, p, v_fixed, multipliers=None, contact_solver=None, max_iter=None, **kw):
         solvers.append(contact_solver)
+        foresee.append(kw.get("foresee_stall", False) or kw.get("max_aug") is not None)
         return attempt(self, q_pred, U, p, v_fixed, multipliers, contact_solver, max_iter, **kw)
 
     monkeypatch.setattr(Stepper, "_attempt", logged)
@@ -222,3 +225,4 @@ def test_a_stall_is_polished_only_where_the_semi_smooth_newton_may_run(monkeypat
                       dynamics__fallback=False, solver__piercing_guard_fallback=0.0))
     assert not r.converged and np.all(r["slide"] == 0)  # stopped at the first stalled step
     assert "semismooth" not in solvers and r.timings.get("n_semismooth_steps", 0) == 0
+    assert not any(foresee)  # no polish to follow: Uzawa keeps its whole budget
