@@ -736,8 +736,9 @@ class Stepper:
         ``contact_solver`` (None: the first of :meth:`_contact_solvers`); ``max_iter``
         bounds a semi-smooth solve, ``foresee_stall`` (a polish follows a stall) lets
         Uzawa stop as stalled before its last augmentation (:func:`solve_step`), and
-        ``max_aug`` replaces ``solver.max_augmentations``. A converged state the slave pierces is returned as a
-        failure with that reason (theory §7.4) and counted in ``n_pierced``."""
+        ``max_aug`` replaces ``solver.max_augmentations``. A converged state the slave
+        pierces is returned as a failure with that reason (theory §7.4) and counted in
+        ``n_pierced``."""
         cs = self.cs.copy()
         if multipliers is not None:  # the predictor brings its own multiplier estimates
             cs.lam_bar[:], cs.t_bar[:] = multipliers
