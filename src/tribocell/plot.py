@@ -17,6 +17,10 @@ from .result import Result
 from .signal import steady_afc, steady_mask
 
 
+#: the per-step flags the signal plot marks (result.nc columns)
+_FLAGS = ("regularized", "projection_jumps", "guarded")
+
+
 def _signal_data(obj) -> dict:
     """Normalize a Result or a result Dataset to the arrays a signal plot needs."""
     if isinstance(obj, Result):
@@ -26,8 +30,7 @@ def _signal_data(obj) -> dict:
         passes = cfg.loading.passes
         steady = steady_mask(t, sliding, passes)
         mu, pressure, status = cfg.interface.mu, cfg.loading.pressure, obj.status
-        flags = {k: np.asarray(obj.steps[k]) for k in ("regularized", "projection_jumps", "guarded")
-                 if k in obj.steps}
+        flags = {k: np.asarray(obj.steps[k]) for k in _FLAGS if k in obj.steps}
     else:  # xarray Dataset from tribocell.store
         cfg = tomllib.loads(obj.attrs.get("config", ""))
         t, mfc = obj["t_over_T"].values, obj["mfc"].values
@@ -37,7 +40,7 @@ def _signal_data(obj) -> dict:
         mu = cfg.get("interface", {}).get("mu", float("nan"))
         pressure = cfg.get("loading", {}).get("pressure", float("nan"))
         status = obj.attrs.get("status", "?")
-        flags = {k: obj[k].values for k in ("regularized", "projection_jumps", "guarded") if k in obj}
+        flags = {k: obj[k].values for k in _FLAGS if k in obj}
     n = t.size
     return {
         "t": t[sliding],

@@ -1224,11 +1224,7 @@ class Stepper:
                     continue
             L.recent.clear()
             if dyn.fallback and not self.dynamic:
-                self.set_dynamic(dyn.fallback_density)
-                self.fallbacks += 1
-                L.release_at = self.U + sgn * dyn.fallback_hold * self.W
-                L.dU = 16 * min_qs
-                L.patience, L.grown = 2, False
+                self._fall_back(L, sgn, min_qs)
                 if progress is not None:
                     progress(0.0)
                 continue
@@ -1236,12 +1232,10 @@ class Stepper:
                 # the last resort (theory §5.11): on from the last converged state, in the
                 # mode of a fresh fallback where there is one (a given density stays)
                 if dyn.fallback and dyn.density is None:
-                    if not self.dynamic:
-                        self.set_dynamic(dyn.fallback_density)
-                        self.fallbacks += 1
-                    L.release_at = self.U + sgn * dyn.fallback_hold * self.W
-                L.dU = 16 * min_qs if self.dynamic else base
-                L.patience, L.grown = 2, False
+                    self._fall_back(L, sgn, min_qs)
+                else:
+                    L.dU = 16 * min_qs if self.dynamic else base
+                    L.patience, L.grown = 2, False
                 if progress is not None:
                     progress(0.0)
                 continue
@@ -1253,6 +1247,18 @@ class Stepper:
                 raise SolverFailure(f"stalled{how} {where}: {self._crawl_window} converged steps advanced "
                                     f"less than one base step ({base:.3g} µm){why}")
             raise SolverFailure(f"step cut below the minimum ({min_step:.2e} µm){how} {where}: {out.reason}{why}")
+
+    def _fall_back(self, L: SlideLoop, sgn: float, min_qs: float):
+        """Go on with inertia regularization from the last converged state for
+        ``dynamics.fallback_hold`` passes (theory §7.8), from 16 minimum quasi-static
+        steps; a fallback under way has its hold renewed from here."""
+        dyn = self.cfg.dynamics
+        if not self.dynamic:
+            self.set_dynamic(dyn.fallback_density)
+            self.fallbacks += 1
+        L.release_at = self.U + sgn * dyn.fallback_hold * self.W
+        L.dU = 16 * min_qs
+        L.patience, L.grown = 2, False
 
     def _switch_guard(self) -> bool:
         """Switch the piercing guard on as the last resort before a sliding run stops
