@@ -1,6 +1,7 @@
 """Checkpoints: a stopped run resumes where it stopped and repeats the uninterrupted run."""
 
 import json
+import re
 import signal
 import subprocess
 import sys
@@ -189,6 +190,30 @@ def test_the_progress_bar_shows_the_step_while_it_is_cut_back(capsys, monkeypatc
     # one line per converged sliding step and one as the bar closes; more only if the
     # bar also refreshed after the failed steps (without that refresh: exactly these)
     assert len(steps) > int(r.sliding.sum()) + 1
+
+
+def test_the_ramp_has_a_bar_that_shows_the_pressure_and_its_cut_back(capsys, monkeypatch):
+    """The pressure ramp can take minutes (a collapsing near-void cuts it back for long);
+    its bar shows the pressure reached, never going back, up to p̄, and the increment
+    below a ramp step exactly when the ramp cut back."""
+    import tqdm.auto
+
+    class Unthrottled(tqdm.auto.tqdm):
+        def __init__(self, *args, **kwargs):
+            super().__init__(*args, mininterval=0, miniters=0, **kwargs)
+
+    monkeypatch.setattr(tqdm.auto, "tqdm", Unthrottled)
+    for over in ({"loading.passes": 0.05, "loading.pressure": 0.1},
+                 {"loading.passes": 0.05, "loading.pressure": 2.0, "loading.ramp_steps": 2}):
+        cfg = cell(GENTLE, **over)
+        r = simulate(cfg, progress=True)
+        assert r.converged
+        lines = [ln for ln in capsys.readouterr().err.replace("\r", "\n").splitlines() if "pressure ramp" in ln]
+        shown = [float(re.search(r"([0-9.e+-]+)/[0-9.e+-]+ MPa", ln).group(1)) for ln in lines]
+        cuts = [float(ln.split("increment ")[1].split(" step")[0]) for ln in lines if "increment" in ln]
+        assert np.all(np.diff(shown) >= 0) and shown[-1] == pytest.approx(cfg.loading.pressure, rel=1e-3)
+        n_ramp = int((~r.sliding).sum()) - 2  # the converged ramp increments (less the start and the approach)
+        assert (min(cuts) < 1) == (n_ramp > cfg.loading.ramp_steps), (n_ramp, cuts)
 
 
 def test_a_run_resumed_with_the_closest_point_projection_goes_on_from_its_state(tmp_path):

@@ -25,7 +25,7 @@ def simulate(config: Config | None = None, progress: bool = False, threads: int 
              resume: str | Path | Checkpoint | None = None) -> Result:
     """Run one unit cell through pressure loading and sliding; never loses what converged.
 
-    ``progress`` shows a bar over the sliding passes. BLAS/MKL threads are pinned to
+    ``progress`` shows a bar over the pressure ramp, then one over the sliding passes. BLAS/MKL threads are pinned to
     ``threads`` (one is fastest at these sizes). A run that stops early returns the
     steps converged so far with ``status`` saying why.
 
@@ -45,7 +45,7 @@ def simulate(config: Config | None = None, progress: bool = False, threads: int 
         ck.check(cfg)
     t0 = time.perf_counter()
     wall0 = ck.meta["wall_seconds"] if ck is not None else 0.0
-    bar = None
+    bar = ramp_bar = None
     slid = False  # past the ramp: a state worth a checkpoint
     last_save = [time.perf_counter()]
 
@@ -68,7 +68,11 @@ def simulate(config: Config | None = None, progress: bool = False, threads: int 
             loop = None
             if ck is None:
                 stepper.approach()
-                stepper.ramp(cfg.loading.ramp_steps)
+                if progress:
+                    ramp_bar = _ramp_bar(cfg.loading.pressure)
+                stepper.ramp(cfg.loading.ramp_steps, progress=ramp_bar.show if ramp_bar is not None else None)
+                if ramp_bar is not None:
+                    ramp_bar.close()
                 if cfg.loading.top == "traction":
                     stepper.switch_model(Model(cfg, top="traction"))
                     stepper.equilibrate()
@@ -114,8 +118,9 @@ def simulate(config: Config | None = None, progress: bool = False, threads: int 
         except KeyboardInterrupt as exc:  # Ctrl-C, or a signal the CLI turns into one (SIGTERM)
             status = f"interrupted {str(exc) or 'by the user'} at {stepper.where()}"
         finally:
-            if bar is not None:
-                bar.close()
+            for b in (ramp_bar, bar):
+                if b is not None:
+                    b.close()
             if checkpoint is not None and slid:
                 save(status)
     h = stepper.history
@@ -131,3 +136,22 @@ def simulate(config: Config | None = None, progress: bool = False, threads: int 
                   diagnostics={"last_residuals": stepper.residuals, "stability": stepper.stability,
                                "compression": stepper.compression,
                                "relaxations": stepper.relaxations})
+
+
+class _ramp_bar:
+    """A bar over the pressure ramp: the pressure reached (MPa) and, while the ramp cuts
+    back, the size of its increment as a fraction of a ramp step."""
+
+    def __init__(self, pressure: float):
+        from tqdm.auto import tqdm
+
+        self.bar = tqdm(total=float(pressure), unit="MPa", desc="pressure ramp",
+                        bar_format="{l_bar}{bar}| {n:.3g}/{total:g} MPa [{elapsed}{postfix}]")
+
+    def show(self, p: float, cut: float):
+        self.bar.n = min(float(p), self.bar.total)
+        self.bar.set_postfix_str(f"increment {cut:.2g} step", refresh=False)
+        self.bar.refresh()
+
+    def close(self):
+        self.bar.close()

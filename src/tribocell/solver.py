@@ -1068,15 +1068,19 @@ class Stepper:
                 return
         raise SolverFailure(f"approach did not make contact down to V = {V:.3g} µm")
 
-    def ramp(self, n_steps: int):
-        """Force-controlled pressure ramp to p̄ (geometric from the approach load)."""
+    def ramp(self, n_steps: int, progress=None):
+        """Force-controlled pressure ramp to p̄ (geometric from the approach load).
+
+        ``progress(p, cut)`` is called after every attempt with the pressure reached (MPa)
+        and the size of the next increment as a fraction of a ramp step (below 1 while
+        the ramp cuts back)."""
         p0 = max(self.history["fy"][-1] / self.W, 1e-6 * self.p_bar)
         self.p = p0
         self._prev = None
         targets = p0 * (self.p_bar / p0) ** (np.arange(1, n_steps + 1) / n_steps) if p0 < self.p_bar \
             else np.full(1, self.p_bar)
         for p in targets:
-            self._load_to(self.U, float(p), sliding=False)
+            self._load_to(self.U, float(p), sliding=False, progress=progress)
 
     def equilibrate(self):
         """Re-solve the current load (after a change of model)."""
@@ -1084,8 +1088,9 @@ class Stepper:
         if not out.converged:
             raise SolverFailure(f"could not equilibrate at {self.where()}: {out.reason}")
 
-    def _load_to(self, U, p, sliding):
-        """Reach (U, p) from the current state, cutting the increment when a step fails."""
+    def _load_to(self, U, p, sliding, progress=None):
+        """Reach (U, p) from the current state, cutting the increment when a step fails
+        (``progress``: as in :meth:`ramp`)."""
         U0, p0 = self.U, self.p
         frac, dfrac = 0.0, 1.0
         self.model.contact.jumps.clear()
@@ -1102,6 +1107,8 @@ class Stepper:
                 if dfrac < min_frac:
                     raise SolverFailure(f"step cut below the minimum at {self.where()}: {out.reason}"
                                         f"{self._compression_clause()}{self._jump_clause()}")
+            if progress is not None:
+                progress(self.p, min(dfrac, 1.0))
 
     def base_step(self, steps_per_pass: int) -> float:
         """µm, the sliding base step (theory §7.4 eq. 7.2b): the longest step not longer than
