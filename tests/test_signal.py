@@ -5,7 +5,7 @@ import math
 import numpy as np
 import pytest
 
-from tribocell.signal import afc, p2p, steady_mask, steady_start
+from tribocell.signal import DRIFT_AFC, afc, is_drifting, p2p, pass_drift, steady_mask, steady_start
 
 
 def test_steady_rule():
@@ -116,3 +116,46 @@ def test_refined_p2p_keeps_edge_and_flat_extremes():
     assert p2p(ramp, np.ones_like(t, bool), t) == pytest.approx(p2p(ramp, np.ones_like(t, bool)), abs=0)
     flat = np.full_like(t, 0.3)
     assert p2p(flat, np.ones_like(t, bool), t) == 0.0
+
+
+def _sliding_signal(f, passes=3.0, per_pass=16, offset=0.0):
+    # steps offset from whole passes end up to one step past ``passes`` (Config.slide_end)
+    t = np.concatenate([[0.0, 0.0], np.arange(0.0, passes + 1e-12, 1.0 / per_pass) + offset])
+    sliding = np.arange(t.size) >= 2
+    return t, np.where(sliding, f(t), 0.0), sliding
+
+
+@pytest.mark.parametrize("offset", [0.0, 0.021])
+def test_pass_drift_of_closed_forms(offset):
+    """Per-pass AFC and P2P over the last two whole passes: zero for a periodic signal
+    (also with steps offset from whole passes), exactly k for a trend k·t, about 2β
+    in P2P for an amplitude growing as 1 + β t."""
+    per = lambda t: 0.2 + 0.05 * np.sin(2 * np.pi * t + 0.3)  # noqa: E731
+    da, dp = pass_drift(*_sliding_signal(per, offset=offset), 3.0)
+    assert abs(da) < 1e-12 and abs(dp) < 1e-12
+    da, dp = pass_drift(*_sliding_signal(lambda t: per(t) + 0.004 * t, offset=offset), 3.0)
+    assert da == pytest.approx(0.004, rel=1e-9) and abs(dp) < 1e-9
+    beta = 0.05
+    grow = lambda t: 0.2 + 0.05 * (1 + beta * t) * np.sin(2 * np.pi * t)  # noqa: E731
+    da, dp = pass_drift(*_sliding_signal(grow, per_pass=48, offset=offset), 3.0)
+    assert dp == pytest.approx(2 * 0.05 * beta, rel=0.02) and abs(da) < 1e-3 * 0.05
+
+
+def test_pass_drift_needs_two_whole_passes():
+    per = lambda t: 0.2 + 0.05 * np.sin(2 * np.pi * t)  # noqa: E731
+    assert all(math.isnan(x) for x in pass_drift(*_sliding_signal(per, passes=2.0), 2.0))
+    t, f, s = _sliding_signal(per)
+    assert all(math.isnan(x) for x in pass_drift(t[:2], f[:2], s[:2], 3.0))  # stopped in its ramp
+    t, f, s = _sliding_signal(per, passes=2.9)  # a run of 3 passes stopped at 2.9
+    assert all(math.isnan(x) for x in pass_drift(t, f, s, 3.0))
+    t, f, s = _sliding_signal(per, passes=4.5)  # the last whole passes of 4.5: [2, 3] and [3, 4]
+    f = np.where(t > 4.0, f + 1.0, f)
+    assert abs(pass_drift(t, f, s, 4.5)[0]) < 1e-12
+
+
+def test_drift_verdict_is_relative_to_the_signal():
+    afc_value, p2p_value = 0.2, 0.1
+    limit = DRIFT_AFC * (afc_value + p2p_value)
+    assert is_drifting(afc_value, p2p_value, 1.5 * limit, 0.0)
+    assert not is_drifting(afc_value, p2p_value, 0.5 * limit, 0.0)
+    assert not is_drifting(afc_value, p2p_value, math.nan, math.nan)

@@ -16,7 +16,7 @@ from tribocell.store import SUMMARY_KEYS, read_result, result_to_dataset, write_
 from tribocell.units import UNITS, density_to_internal
 
 
-def fake_result(config=None, status="converged", n_ramp=3, per_pass=16, snapshots=None):
+def fake_result(config=None, status="converged", n_ramp=3, per_pass=16, snapshots=None, trend=0.0):
     config = (config or Config()).resolve()
     passes = config.loading.passes
     n_slide = int(round(passes * per_pass)) + 1
@@ -24,7 +24,7 @@ def fake_result(config=None, status="converged", n_ramp=3, per_pass=16, snapshot
     sliding = np.arange(t_over_T.size) >= n_ramp
     T = config.period
     fy = np.full(t_over_T.size, config.loading.pressure * config.cell.width)
-    mfc = np.where(sliding, 0.1 + 0.02 * np.sin(2 * np.pi * t_over_T), 0.0)
+    mfc = np.where(sliding, 0.1 + 0.02 * np.sin(2 * np.pi * t_over_T) + trend * t_over_T, 0.0)
     steps = {
         "time": t_over_T * T,
         "t_over_T": t_over_T,
@@ -169,7 +169,8 @@ def fake_simulate(monkeypatch):
     def simulate(config, progress=True, **checkpointing):
         calls.append((config, progress))
         status = "converged" if config.interface.mu < 0.25 else "Newton did not converge"
-        return fake_result(config, status=status)
+        # μ 0.15: a signal that still climbs by 0.01 a pass, 7 % of |AFC| + P2P
+        return fake_result(config, status=status, trend=0.01 if config.interface.mu == 0.15 else 0.0)
 
     module = types.ModuleType("tribocell.simulate")
     module.simulate = simulate
@@ -240,3 +241,29 @@ def test_help_and_version(argv, capsys):
     assert info.value.code == 0
     out = capsys.readouterr().out
     assert ("usage" in out) or (__version__ in out)
+
+
+def test_a_signal_that_still_drifts_is_reported(tmp_path, fake_simulate, capsys, monkeypatch):
+    """A run whose last two passes differ (a transient outlasting the first pass) says so
+    on the command line, in summary.json, in result.nc and in a study's record; a
+    periodic one does not."""
+    from tribocell.study import DONE_FILE, read_case
+
+    monkeypatch.chdir(tmp_path)
+    assert main(["run", "--quiet", "--out", "flat"]) == 0
+    assert "drifts" not in capsys.readouterr().out
+    flat = json.loads((tmp_path / "flat" / "summary.json").read_text())
+    assert flat["drifting"] is False and abs(flat["afc_drift"]) < 1e-12 and abs(flat["p2p_drift"]) < 1e-12
+    assert main(["run", "--quiet", "--out", "climb", "--set", "interface.mu=0.15"]) == 0
+    out = capsys.readouterr().out
+    assert "still drifts" in out and "+0.01 in AFC" in out and "loading.passes" in out
+    climb = json.loads((tmp_path / "climb" / "summary.json").read_text())
+    assert climb["drifting"] is True and climb["afc_drift"] == pytest.approx(0.01, rel=1e-9)
+    assert abs(climb["p2p_drift"]) < 1e-9  # the same oscillation in both passes
+    assert read_result(tmp_path / "climb").attrs["afc_drift"] == pytest.approx(0.01, rel=1e-9)
+    for run, label in (("flat", "AFC = 0.1"), ("climb", "AFC = 0.12 (still drifting, +0.01 a pass)")):
+        labels = [t.get_text() for t in plot_signal(read_result(tmp_path / run)).get_legend().get_texts()]
+        assert label in labels, labels
+    (tmp_path / "climb" / DONE_FILE).touch()
+    rec = read_case(tmp_path / "climb")
+    assert rec["drifting"] is True and rec["afc_drift"] == pytest.approx(0.01, rel=1e-9)

@@ -60,6 +60,11 @@ def _run(args: argparse.Namespace) -> int:
     print(f"Newton iterations {s['newton_iterations']}")
     print(f"wall time         {s['wall_seconds']:.1f} s")
     print(f"status            {s['status']}")
+    if s["drifting"]:
+        print(f"warning           the signal still drifts: its last pass differs from the one before by "
+              f"{s['afc_drift']:+.3g} in AFC and {s['p2p_drift']:+.3g} in P2P-MFC, so its transient "
+              f"outlasts the first pass and AFC and P2P are not those of steady sliding: run more "
+              f"passes (loading.passes)")
     print(f"output            {out}")
     return 0 if result.converged else 2
 
@@ -235,11 +240,15 @@ def _sweep(args: argparse.Namespace) -> int:
 
     with xr.open_dataset(report.study_nc, engine="h5netcdf") as ds:
         unconverged = int((ds["finished"] & ~ds["converged"]).sum())
+        drifting = int((ds["finished"] & ds["drifting"]).sum())
     print(f"cases             {report.n_cases} distinct: {len(report.done)} done now, "
           f"{len(report.skipped)} skipped (finished before), {len(report.failed)} failed, "
           f"{len(report.not_run)} not run")
     if unconverged:
         print(f"not converged     {unconverged} finished case(s) stopped early (see status in study.nc)")
+    if drifting:
+        print(f"still drifting    {drifting} case(s) whose last two passes differ (afc_drift, p2p_drift in "
+              f"study.nc): their transient outlasts the first pass; run more passes")
     for key, reason in list(report.failed.items())[:5]:
         print(f"failed            {key}: {reason}")
     if report.interrupted:

@@ -14,7 +14,8 @@ from matplotlib.figure import Figure
 
 from .config import Config, tomllib
 from .result import Result
-from .signal import steady_afc, steady_mask
+from .signal import is_drifting, pass_drift, steady_afc, steady_mask
+from .signal import p2p as steady_p2p
 
 
 #: the per-step flags the signal plot marks (result.nc columns)
@@ -42,11 +43,16 @@ def _signal_data(obj) -> dict:
         status = obj.attrs.get("status", "?")
         flags = {k: obj[k].values for k in _FLAGS if k in obj}
     n = t.size
+    afc_value = steady_afc(t, mfc, sliding, passes, steady)
+    afc_drift, p2p_drift = pass_drift(t, mfc, sliding, passes)
     return {
         "t": t[sliding],
         "mfc": mfc[sliding],
         "steady": steady[sliding],
-        "afc": steady_afc(t, mfc, sliding, passes, steady),
+        "afc": afc_value,
+        # the AFC of the last whole pass minus the one before, where that is a drift
+        "afc_drift": (afc_drift if is_drifting(afc_value, steady_p2p(mfc, steady, t), afc_drift, p2p_drift)
+                      else None),
         "mu": mu,
         "pressure": pressure,
         "status": status,
@@ -82,7 +88,8 @@ def plot_signal(ds_or_result, ax: Axes | None = None) -> Axes:
     if d["steady"].any():
         ts = d["t"][d["steady"]]
         ax.axvspan(ts[0], ts[-1], color="0.9", zorder=0, label="steady window")
-        ax.axhline(d["afc"], ls="--", color="C3", lw=1.0, label=f"AFC = {d['afc']:.4g}")
+        drift = "" if d["afc_drift"] is None else f" (still drifting, {d['afc_drift']:+.2g} a pass)"
+        ax.axhline(d["afc"], ls="--", color="C3", lw=1.0, label=f"AFC = {d['afc']:.4g}{drift}")
     ax.set_xlabel("normalized time t/T (passes)")
     ax.set_ylabel("MFC = $F_x/F_y$ (–)")
     # a stop's status is a sentence or more: two lines of it, cut with an ellipsis

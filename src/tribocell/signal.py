@@ -118,20 +118,60 @@ def peak_value(t, f, i: int) -> float:
     return float(max(f1, f0 + d01 * (tv - t0) + c * (tv - t0) * (tv - t1)))
 
 
+#: a signal whose last two whole passes differ by more than these fractions of
+#: |AFC| + P2P (in AFC and in P2P) is still drifting: :func:`is_drifting`
+DRIFT_AFC, DRIFT_P2P = 0.01, 0.05
+
+
+def pass_drift(t_over_T, mfc, sliding, passes: float) -> tuple[float, float]:
+    """(AFC, P2P) of the last whole pass of the steady window minus those of the pass
+    before it, each over its own pass (:func:`afc` interpolated at both ends, :func:`p2p`
+    refined). A signal that is periodic in the window gives zeros; a transient that
+    outlasts the first pass shows as a drift. NaN where the window, up to the last
+    sliding step reached, holds fewer than two whole passes."""
+    t = np.asarray(t_over_T, dtype=float)
+    sliding = np.asarray(sliding, dtype=bool)
+    start = steady_start(passes)
+    if not sliding.any():
+        return math.nan, math.nan
+    reached = min(passes, float(t[sliding].max()))
+    end = math.floor(reached - start + _TOL) + start  # the end of the last whole pass
+    if end - 2.0 < start - _TOL:
+        return math.nan, math.nan
+    values = []
+    for a in (end - 2.0, end - 1.0):
+        m = sliding & (t >= a - _TOL) & (t <= a + 1.0 + _TOL)
+        values.append((afc(t, mfc, m, a, sliding, a + 1.0), p2p(mfc, m, t)))
+    (a0, p0), (a1, p1) = values
+    return a1 - a0, p1 - p0
+
+
+def is_drifting(afc_value: float, p2p_value: float, afc_drift: float, p2p_drift: float) -> bool:
+    """Whether the last two whole passes differ by more than ``DRIFT_AFC`` (in AFC) or
+    ``DRIFT_P2P`` (in P2P) of |AFC| + P2P; False where a drift is NaN."""
+    scale = abs(afc_value) + p2p_value
+    return bool(abs(afc_drift) > DRIFT_AFC * scale or abs(p2p_drift) > DRIFT_P2P * scale)
+
+
 def summarize(result) -> dict:
-    """``{"afc", "p2p", "p2p_samples", "n_steady", "steady_from"}`` of a :class:`~tribocell.result.Result`.
+    """``{"afc", "p2p", "p2p_samples", "afc_drift", "p2p_drift", "n_steady", "steady_from"}``
+    of a :class:`~tribocell.result.Result`.
 
     ``p2p`` refines the extremes between the steps (:func:`p2p` with the times),
-    ``p2p_samples`` is the plain max − min of the steady steps.
+    ``p2p_samples`` is the plain max − min of the steady steps; the drifts are those of
+    :func:`pass_drift`.
     """
     passes = result.config.loading.passes
     t = result.steps["t_over_T"]
     mfc = result.steps["mfc"]
     mask = steady_mask(t, result.sliding, passes)
+    afc_drift, p2p_drift = pass_drift(t, mfc, result.sliding, passes)
     return {
         "afc": steady_afc(t, mfc, result.sliding, passes, mask),
         "p2p": p2p(mfc, mask, t),
         "p2p_samples": p2p(mfc, mask),
+        "afc_drift": afc_drift,
+        "p2p_drift": p2p_drift,
         "n_steady": int(mask.sum()),
         "steady_from": steady_start(passes),
     }

@@ -17,7 +17,7 @@ import xarray as xr
 
 from . import __version__
 from .result import STEP_FIELDS, Result
-from .signal import steady_mask, summarize
+from .signal import is_drifting, steady_mask, summarize
 from .units import UNIT_SYSTEM, UNITS
 
 RESULT_FILE = "result.nc"
@@ -25,7 +25,7 @@ SUMMARY_FILE = "summary.json"
 PLOT_FILE = "mfc.png"
 SUMMARY_KEYS = ("afc", "p2p", "converged", "n_steps", "newton_iterations", "wall_seconds", "status",
                 "regularized_steps", "relaxed_steps", "projection_jump_steps", "guarded_steps",
-                "p2p_samples")
+                "p2p_samples", "afc_drift", "p2p_drift", "drifting")
 
 
 def result_to_dataset(result: Result) -> xr.Dataset:
@@ -63,6 +63,8 @@ def result_to_dataset(result: Result) -> xr.Dataset:
         "afc": summary["afc"],
         "p2p": summary["p2p"],
         "p2p_samples": summary["p2p_samples"],
+        "afc_drift": summary["afc_drift"],
+        "p2p_drift": summary["p2p_drift"],
         "wall_seconds": float(result.wall_seconds),
     }
     for k, v in result.timings.items():  # seconds, and counts (n_solves, n_evaluations)
@@ -125,6 +127,12 @@ def summary_dict(result: Result) -> dict:
         "guarded_steps": int(np.sum(result.steps.get("guarded", 0))),
         # max − min of the steady steps themselves (p2p refines the extremes between steps)
         "p2p_samples": _finite_or_none(s["p2p_samples"]),
+        # AFC and P2P of the last whole pass of the window minus the pass before (None
+        # with fewer than two whole passes), and whether they differ by more than
+        # signal.DRIFT_AFC / DRIFT_P2P of |AFC| + P2P: a transient outlasting the first pass
+        "afc_drift": _finite_or_none(s["afc_drift"]),
+        "p2p_drift": _finite_or_none(s["p2p_drift"]),
+        "drifting": is_drifting(s["afc"], s["p2p"], s["afc_drift"], s["p2p_drift"]),
     }
 
 

@@ -569,6 +569,7 @@ def _coordinate(values: list[Any]) -> np.ndarray:
 def read_case(case_dir: Path) -> dict:
     """The per-case record that goes into ``study.nc``."""
     rec = {"status": "not run", "afc": math.nan, "p2p": math.nan, "n_steps": 0, "regularized_steps": 0,
+           "afc_drift": math.nan, "p2p_drift": math.nan, "drifting": False,
            "wall_seconds": math.nan, "converged": False, "finished": False, "signals": None}
     if is_finished(case_dir):
         from .store import SUMMARY_FILE, read_result
@@ -579,7 +580,9 @@ def read_case(case_dir: Path) -> dict:
         rec.update(status=s["status"], afc=nan(s["afc"]), p2p=nan(s["p2p"]), n_steps=int(s["n_steps"]),
                    wall_seconds=float(s["wall_seconds"]), converged=bool(s["converged"]), finished=True,
                    signals={n: ds[n].values for n in ("t_over_T", "mfc", "sliding", "steady")},
-                   regularized_steps=int(ds["regularized"].values.sum()) if "regularized" in ds else 0)
+                   regularized_steps=int(ds["regularized"].values.sum()) if "regularized" in ds else 0,
+                   afc_drift=nan(s.get("afc_drift")), p2p_drift=nan(s.get("p2p_drift")),
+                   drifting=bool(s.get("drifting", False)))
     elif (case_dir / FAILED_FILE).is_file():
         reason = json.loads((case_dir / FAILED_FILE).read_text()).get("reason", "?")
         rec["status"] = f"failed: {reason}"
@@ -593,7 +596,8 @@ def combine(study: Study, out_dir: str | Path):
     file's order). ``[[cases]]`` and single studies: one ``case`` dimension, with each
     swept key as a coordinate along it (its resolved value where a case does not set
     it) and ``label``. Per case: ``afc``, ``p2p``, ``status``, ``converged``,
-    ``finished``, ``n_steps``, ``regularized_steps``, ``wall_seconds``, ``case_dir``; per
+    ``finished``, ``n_steps``, ``regularized_steps``, ``afc_drift``, ``p2p_drift``,
+    ``drifting``, ``wall_seconds``, ``case_dir``; per
     case and step:
     ``t_over_T``, ``mfc`` (NaN-padded), ``sliding``, ``steady`` (False-padded).
     """
@@ -639,6 +643,12 @@ def combine(study: Study, out_dir: str | Path):
         "n_steps": (dims, per_case("n_steps", np.int64)),
         "regularized_steps": (dims, per_case("regularized_steps", np.int64),
                               {"long_name": "steps solved with inertia regularization"}),
+        "afc_drift": (dims, per_case("afc_drift", float),
+                      {"long_name": "AFC of the last whole pass minus the one before", "units": "1"}),
+        "p2p_drift": (dims, per_case("p2p_drift", float),
+                      {"long_name": "P2P-MFC of the last whole pass minus the one before", "units": "1"}),
+        "drifting": (dims, per_case("drifting", bool),
+                     {"long_name": "the signal still drifts between its last two passes"}),
         "wall_seconds": (dims, per_case("wall_seconds", float), {"units": "s"}),
         "case_dir": (dims, np.array([c.key for c in study.cases], dtype=str).reshape(shape)),
         "t_over_T": (sdims, signals["t_over_T"].reshape(*shape, n_step), {"units": "1", "long_name": "t/T"}),
