@@ -267,3 +267,25 @@ def test_a_signal_that_still_drifts_is_reported(tmp_path, fake_simulate, capsys,
     (tmp_path / "climb" / DONE_FILE).touch()
     rec = read_case(tmp_path / "climb")
     assert rec["drifting"] is True and rec["afc_drift"] == pytest.approx(0.01, rel=1e-9)
+
+
+def test_a_plot_that_cannot_be_drawn_loses_no_data(tmp_path, fake_simulate, capsys, monkeypatch):
+    """Where matplotlib fails (a broken install on a cluster node), result.nc and
+    summary.json are still written, a warning names the plot and the reason, and the
+    run's summary and exit code are those of the run."""
+    import tribocell.plot
+
+    def broken(*args, **kwargs):
+        raise RuntimeError("no usable font")
+
+    monkeypatch.setattr(tribocell.plot, "save_signal_plot", broken)
+    monkeypatch.chdir(tmp_path)
+    with pytest.warns(UserWarning, match=r"could not draw .*mfc\.png.*RuntimeError: no usable font"):
+        assert main(["run", "--quiet", "--out", "run"]) == 0
+    assert "AFC" in capsys.readouterr().out
+    assert read_result(tmp_path / "run").sizes["step"] == json.loads(
+        (tmp_path / "run" / "summary.json").read_text())["n_steps"]
+    assert not (tmp_path / "run" / "mfc.png").exists()
+    monkeypatch.undo()
+    assert main(["plot", str(tmp_path / "run")]) == 0  # drawn later from the data
+    assert (tmp_path / "run" / "mfc.png").is_file()

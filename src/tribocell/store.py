@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import json
 import math
+import warnings
 from pathlib import Path
 
 import numpy as np
@@ -141,15 +142,26 @@ def _finite_or_none(x: float) -> float | None:
 
 
 def write_result(result: Result, out_dir: str | Path) -> dict[str, Path]:
-    """Write ``result.nc``, ``summary.json`` and ``mfc.png``; return their paths."""
-    from .plot import save_signal_plot  # matplotlib only when plotting
+    """Write ``result.nc``, ``summary.json`` and ``mfc.png``; return their paths.
 
+    The data come first: where the plot cannot be drawn (matplotlib missing or broken on
+    a cluster node), the two files are kept, a warning says why, and ``plot`` is left
+    out of the paths (``tribocell plot`` draws it later from ``result.nc``)."""
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    paths = {"result": out / RESULT_FILE, "summary": out / SUMMARY_FILE, "plot": out / PLOT_FILE}
+    paths = {"result": out / RESULT_FILE, "summary": out / SUMMARY_FILE}
     result_to_dataset(result).to_netcdf(paths["result"], engine="h5netcdf")
     paths["summary"].write_text(json.dumps(summary_dict(result), indent=2) + "\n")
-    save_signal_plot(result, paths["plot"])
+    try:
+        from .plot import save_signal_plot  # matplotlib only when plotting
+
+        save_signal_plot(result, out / PLOT_FILE)
+    except Exception as exc:  # the data are written; a missing picture loses nothing
+        warnings.warn(f"could not draw {str(out / PLOT_FILE)!r} ({type(exc).__name__}: {exc}); "
+                      f"result.nc and summary.json are written, and `tribocell plot {out}` draws it "
+                      f"from them", stacklevel=2)
+    else:
+        paths["plot"] = out / PLOT_FILE
     return paths
 
 
