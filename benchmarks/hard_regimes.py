@@ -23,13 +23,21 @@ snap, stick-slip snap or numerical failure).
 ``--timeout`` stops a case after that many seconds; it keeps its steps and says so.
 
 Runs are sequential and in-process (one core); a full table on the default cell takes
-hours here.
+hours here. On a cluster, write the cases as a study instead and let ``tribocell sweep``
+run them in parallel, with checkpoints, resuming where a job's time ran out
+(docs/studies.md), then print the table from its directory:
+
+    python benchmarks/hard_regimes.py --corners --study box.toml     # writes box.toml
+    tribocell sweep box.toml --scheduler tcp://host:8786 --out runs/box
+    python benchmarks/hard_regimes.py --table runs/box
 """
 
 from __future__ import annotations
 
 import argparse
+import json
 import time
+from pathlib import Path
 
 from _timelimit import time_limit  # benchmarks/ is on the path when a script runs
 
@@ -82,6 +90,63 @@ def _verdict(r) -> str:
     return "-" if st is None else st.kind
 
 
+def _file_verdict(summary: dict) -> str:
+    """:func:`_verdict` from a finished case's files: the status sentence says it."""
+    status = summary["status"]
+    if summary["converged"]:
+        return "-"
+    for words, verdict in (("near inversion", "collapse"), ("pierces the master's contact surface", "pierced"),
+                           ("a stick-slip snap", "stick-slip"), ("a numerical failure", "numerical"),
+                           (": a snap", "snap")):
+        if words in status:
+            return verdict
+    return "-"
+
+
+def write_study(path: Path, base, cases) -> None:
+    """The cases as a study file for ``tribocell sweep`` (its base config beside it)."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    base_file = path.with_name(path.stem + ".base.toml")
+    base_file.write_text(base.to_toml(), encoding="utf-8")
+    lines = [f"# the hard-regime box of issue #4, from benchmarks/hard_regimes.py: {len(cases)} cases",
+             f"#   tribocell sweep {path.name} --out runs/{path.stem}",
+             f"#   python benchmarks/hard_regimes.py --table runs/{path.stem}",
+             f'base = "{base_file.name}"', ""]
+    for label, over in cases:
+        lines += ["[[cases]]", f'label = "{label}"', *(f'"{k}" = {v!r}' for k, v in over.items()), ""]
+    path.write_text("\n".join(lines), encoding="utf-8")
+
+
+def print_table(sweep_dir: Path) -> None:
+    """The table of a sweep of a study written by ``--study``, from its files: each
+    case's summary.json and result.nc (semi-smooth steps), or why there is none."""
+    from tribocell.study import MANIFEST_FILE, is_finished
+    from tribocell.store import SUMMARY_FILE, read_result
+
+    cases = json.loads((sweep_dir / MANIFEST_FILE).read_text())["cases"]
+    w = max(len(c["label"] or str(c["index"])) for c in cases)
+    print(f"{'case':<{w}} {'completed':>9} {'regularized':>11} {'relaxed':>7} {'semi-smooth':>11} {'jumps':>6} "
+          f"{'guarded':>7} {'wall s':>8} {'AFC':>9} {'P2P':>9} {'failure':>10}  status")
+    done = total = 0
+    for c in cases:
+        label, d = c["label"] or str(c["index"]), sweep_dir / c["dir"]
+        total += 1
+        if not is_finished(d):
+            failed = d / "failed.json"
+            why = json.loads(failed.read_text()).get("reason", "?") if failed.is_file() else "not run (yet)"
+            print(f"{label:<{w}} {'no':>9} {'':>11} {'':>7} {'':>11} {'':>6} {'':>7} {'':>8} {'':>9} {'':>9} "
+                  f"{'':>10}  {why}")
+            continue
+        s = json.loads((d / SUMMARY_FILE).read_text())
+        n_ssn = int(read_result(d).attrs.get("count_semismooth_steps", 0))
+        done += bool(s["converged"])
+        num = lambda x: f"{x:9.5f}" if x is not None else f"{'-':>9}"  # noqa: E731
+        print(f"{label:<{w}} {'yes' if s['converged'] else 'no':>9} {s['regularized_steps']:>11d} "
+              f"{s['relaxed_steps']:>7d} {n_ssn:>11d} {s['projection_jump_steps']:>6d} {s['guarded_steps']:>7d} "
+              f"{s['wall_seconds']:8.1f} {num(s['afc'])} {num(s['p2p'])} {_file_verdict(s):>10}  {s['status']}")
+    print(f"\n{done}/{total} completed")
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--base", help="base config file (default: the default cell)")
@@ -92,7 +157,12 @@ def main(argv=None):
                     help="run the 16 corners of the box instead of one end of one range per case")
     ap.add_argument("--homogeneous", action="store_true", help="no particle in the master (no MR cases)")
     ap.add_argument("--timeout", type=int, default=0, metavar="S", help="stop a case after S seconds (0: none)")
+    ap.add_argument("--study", type=Path, metavar="FILE",
+                    help="write the cases as a study file for `tribocell sweep` instead of running them")
+    ap.add_argument("--table", type=Path, metavar="DIR", help="print the table of a sweep of such a study")
     args = ap.parse_args(argv)
+    if args.table is not None:
+        return print_table(args.table)
     particle = [] if args.homogeneous else ["master.particle.mr=8", "master.particle.shift=-0.02"]
     base = load_config(args.base, [*particle, f"loading.passes={args.passes}", *args.set])
     rows = []
@@ -101,6 +171,20 @@ def main(argv=None):
     else:  # without a particle the MR cases have nothing to set
         cases = [(label, over) for label, over in CASES
                  if not (args.homogeneous and any(k.startswith("master.particle") for k in over))]
+    if args.study is not None:
+        valid = []
+        for label, over in cases:
+            if args.only and label not in args.only:
+                continue
+            try:
+                base.with_overrides(over)
+            except ConfigError as err:  # a study with one invalid case would not run at all
+                print(f"left out {label}: {err}")
+                continue
+            valid.append((label, over))
+        write_study(args.study, base, valid)
+        print(f"wrote {args.study} ({len(valid)} cases) and its base config beside it")
+        return
     w = max(len(label) for label, _ in cases)
     print(f"{'case':<{w}} {'completed':>9} {'regularized':>11} {'relaxed':>7} {'semi-smooth':>11} {'jumps':>6} "
           f"{'guarded':>7} {'wall s':>8} {'AFC':>9} {'P2P':>9} {'failure':>10}  status")
