@@ -14,7 +14,7 @@ from conftest import GENTLE, cell
 from tribocell.checkpoint import CHECKPOINT_FILE, load_checkpoint
 from tribocell.cli import main
 from tribocell.config import ConfigError
-from tribocell.signal import summarize
+from tribocell.signal import steady_afc, summarize
 from tribocell.simulate import simulate
 from tribocell.solver import Stepper
 from tribocell.store import read_result
@@ -121,6 +121,13 @@ def test_the_cli_extends_a_finished_run_and_refuses_a_changed_cell(uninterrupted
     assert_same_run({k: ds[k].values for k in ref.steps}, ref)
     # the steady window and AFC follow the resumed run's 1.25 passes
     assert ds.attrs["afc"] == pytest.approx(summarize(ref)["afc"], rel=1e-10)
+    # a later window (a transient that outlasted the first one) needs no more sliding
+    assert main(["run", "--resume", str(out), "--set", "loading.steady_from=1", "--quiet"]) == 0
+    late = read_result(out)
+    assert late.sizes["step"] == ds.sizes["step"] and late["steady"].values.sum() < ds["steady"].values.sum()
+    t, s = ref.steps["t_over_T"], ref.sliding
+    assert late.attrs["afc"] == pytest.approx(steady_afc(t, ref.steps["mfc"], s, 1.25, start=1.0), rel=1e-12)
+    assert late["steady"].values.tolist() == (s & (t >= 1.0 - 1e-9)).tolist()
 
     # no stored fields, but the checkpoint holds the last state: a snapshot draws it
     assert main(["plot", str(out), "--kind", "snapshot"]) == 0

@@ -89,6 +89,8 @@ def test_particle_radius_fixed_when_cell_changes_unless_vf_given():
         ("loading.top=plate", "loading.top", "'rigid' or 'traction'"),
         ("loading.direction=0", "loading.direction", "1 or -1"),
         ("loading.steps_per_pass=2", "loading.steps_per_pass", "greater than or equal to 4"),
+        ("loading.steady_from=-1", "loading.steady_from", "greater than or equal to 0"),
+        ("loading.steady_from=3", "loading.steady_from", "allowed 0 ≤ steady_from < passes"),
         ("solver.degree=5", "solver.degree", "less than or equal to 4"),
         ("solver.newton_tol=0.1", "solver.newton_tol", "less than or equal to 0.01"),
         ("solver.max_correction=-0.5", "solver.max_correction", "greater than or equal to 0"),

@@ -5,7 +5,8 @@ import math
 import numpy as np
 import pytest
 
-from tribocell.signal import DRIFT_AFC, afc, is_drifting, p2p, pass_drift, steady_mask, steady_start
+from tribocell.signal import (DRIFT_AFC, afc, is_drifting, p2p, pass_drift, steady_afc, steady_mask,
+                             steady_start)
 
 
 def test_steady_rule():
@@ -159,3 +160,19 @@ def test_drift_verdict_is_relative_to_the_signal():
     assert is_drifting(afc_value, p2p_value, 1.5 * limit, 0.0)
     assert not is_drifting(afc_value, p2p_value, 0.5 * limit, 0.0)
     assert not is_drifting(afc_value, p2p_value, math.nan, math.nan)
+
+
+def test_a_later_window_leaves_a_long_transient_out():
+    """``loading.steady_from``: the window starts there; a signal that climbs for two
+    passes and is periodic after gives the periodic mean and no drift from 2 on, and
+    both from the default start at 1."""
+    per = lambda t: 0.2 + 0.05 * np.sin(2 * np.pi * t)  # noqa: E731
+    f = lambda t: per(t) + 0.1 * np.minimum(t, 2.0)  # noqa: E731
+    t, m, s = _sliding_signal(f, passes=4.0)
+    assert steady_mask(t, s, 4.0, 2.0).sum() == (s & (t >= 2.0)).sum()
+    assert steady_start(4.0, 2.0) == 2.0 and steady_start(4.0) == 1.0
+    assert steady_afc(t, m, s, 4.0, start=2.0) == pytest.approx(0.4, abs=1e-12)
+    assert steady_afc(t, m, s, 4.0) < 0.4 - 0.01
+    assert max(abs(x) for x in pass_drift(t, m, s, 4.0, 2.0)) < 1e-12
+    t3, m3, s3 = _sliding_signal(f, passes=3.0)  # to 3 only: [1, 2] still climbs
+    assert pass_drift(t3, m3, s3, 3.0)[0] == pytest.approx(0.05, rel=1e-9)  # means 0.35 then 0.4

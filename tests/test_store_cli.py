@@ -256,7 +256,8 @@ def test_a_signal_that_still_drifts_is_reported(tmp_path, fake_simulate, capsys,
     assert flat["drifting"] is False and abs(flat["afc_drift"]) < 1e-12 and abs(flat["p2p_drift"]) < 1e-12
     assert main(["run", "--quiet", "--out", "climb", "--set", "interface.mu=0.15"]) == 0
     out = capsys.readouterr().out
-    assert "still drifts" in out and "+0.01 in AFC" in out and "loading.passes" in out
+    assert "still drifts" in out and "+0.01 in AFC" in out
+    assert "tribocell run --resume climb --set loading.passes=5 --set loading.steady_from=2" in out
     climb = json.loads((tmp_path / "climb" / "summary.json").read_text())
     assert climb["drifting"] is True and climb["afc_drift"] == pytest.approx(0.01, rel=1e-9)
     assert abs(climb["p2p_drift"]) < 1e-9  # the same oscillation in both passes

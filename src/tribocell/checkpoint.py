@@ -36,7 +36,7 @@ FORMAT = 1
 
 #: config keys a resumed run may change; a key ending in "." stands for its whole table
 RESUMABLE = (
-    "loading.passes", "loading.steps_per_pass", "dynamics.",
+    "loading.passes", "loading.steps_per_pass", "loading.steady_from", "dynamics.",
     "solver.steps_per_pass", "solver.newton_tol", "solver.max_newton", "solver.aug_tol",
     "solver.max_augmentations", "solver.min_step", "solver.max_correction", "solver.damping",
     "solver.contact_solver", "solver.alternate_iterations", "solver.snapshot_every",

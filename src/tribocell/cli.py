@@ -61,10 +61,12 @@ def _run(args: argparse.Namespace) -> int:
     print(f"wall time         {s['wall_seconds']:.1f} s")
     print(f"status            {s['status']}")
     if s["drifting"]:
+        passes = result.config.loading.passes
         print(f"warning           the signal still drifts: its last pass differs from the one before by "
               f"{s['afc_drift']:+.3g} in AFC and {s['p2p_drift']:+.3g} in P2P-MFC, so its transient "
-              f"outlasts the first pass and AFC and P2P are not those of steady sliding: run more "
-              f"passes (loading.passes)")
+              f"outlasts the start of the steady window and AFC and P2P are not those of steady "
+              f"sliding: go on with more passes and a later window, e.g. `tribocell run --resume {out} "
+              f"--set loading.passes={passes + 2:g} --set loading.steady_from={passes - 1:g}`")
     print(f"output            {out}")
     return 0 if result.converged else 2
 

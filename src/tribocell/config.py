@@ -181,6 +181,18 @@ class Loading(_Model):
     top: Literal["rigid", "traction"] = "rigid"
     ramp_steps: Count = 8  # pressure-ramp steps before sliding
     direction: Literal[1, -1] = 1  # +1 slides to the right, −1 to the left
+    #: t/T (passes) from which the signal counts as steady (AFC, P2P); None: 1 with
+    #: passes ≥ 2, else passes / 2 (theory §8): a transient that outlasts the first pass
+    #: (summary.json ``drifting``) is left out by a later start
+    steady_from: Annotated[float, Field(ge=0)] | None = None
+
+    @model_validator(mode="after")
+    def _window_fits(self) -> Loading:
+        if self.steady_from is not None and self.steady_from >= self.passes:
+            raise ValueError(f"loading.steady_from = {self.steady_from:g} must be below loading.passes = "
+                             f"{self.passes:g} (allowed 0 ≤ steady_from < passes): the steady window "
+                             f"runs from it to the end of the slide")
+        return self
 
 
 class Interface(_Model):

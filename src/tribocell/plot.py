@@ -28,8 +28,8 @@ def _signal_data(obj) -> dict:
         cfg = obj.config
         t, mfc = np.asarray(obj["t_over_T"]), np.asarray(obj["mfc"])
         sliding = np.asarray(obj.sliding, dtype=bool)
-        passes = cfg.loading.passes
-        steady = steady_mask(t, sliding, passes)
+        passes, start = cfg.loading.passes, cfg.loading.steady_from
+        steady = steady_mask(t, sliding, passes, start)
         mu, pressure, status = cfg.interface.mu, cfg.loading.pressure, obj.status
         flags = {k: np.asarray(obj.steps[k]) for k in _FLAGS if k in obj.steps}
     else:  # xarray Dataset from tribocell.store
@@ -38,13 +38,14 @@ def _signal_data(obj) -> dict:
         sliding = obj["sliding"].values.astype(bool)
         steady = obj["steady"].values.astype(bool)
         passes = cfg.get("loading", {}).get("passes", Config().loading.passes)
+        start = cfg.get("loading", {}).get("steady_from")
         mu = cfg.get("interface", {}).get("mu", float("nan"))
         pressure = cfg.get("loading", {}).get("pressure", float("nan"))
         status = obj.attrs.get("status", "?")
         flags = {k: obj[k].values for k in _FLAGS if k in obj}
     n = t.size
-    afc_value = steady_afc(t, mfc, sliding, passes, steady)
-    afc_drift, p2p_drift = pass_drift(t, mfc, sliding, passes)
+    afc_value = steady_afc(t, mfc, sliding, passes, steady, start)
+    afc_drift, p2p_drift = pass_drift(t, mfc, sliding, passes, start)
     return {
         "t": t[sliding],
         "mfc": mfc[sliding],

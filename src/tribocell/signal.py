@@ -4,7 +4,8 @@ The MFC is dimensionless; time is the normalized time t/T (passes, T = W / v̄).
 
 Transient rule: the first pass (stick-to-slip build-up) is left out. With
 ``passes ≥ 2`` the steady part is the sliding steps with t/T ≥ 1; with fewer passes
-it is the second half of the sliding, t/T ≥ passes / 2. It ends at t/T = passes (a run
+it is the second half of the sliding, t/T ≥ passes / 2; ``loading.steady_from`` sets
+the start instead (a transient that outlasts the first pass, :func:`pass_drift`). It ends at t/T = passes (a run
 whose knots follow its particle slides up to one base step past it, to end on the grid).
 """
 
@@ -19,17 +20,20 @@ import numpy as np
 _TOL = 1e-9
 
 
-def steady_start(passes: float) -> float:
-    """t/T from which the signal counts as steady."""
+def steady_start(passes: float, start: float | None = None) -> float:
+    """t/T from which the signal counts as steady: ``start`` (``loading.steady_from``)
+    where given, else the rule of the module docstring."""
+    if start is not None:
+        return float(start)
     return 1.0 if passes >= 2 else 0.5 * passes
 
 
-def steady_mask(t_over_T, sliding, passes: float) -> np.ndarray:
-    """Boolean mask of the steady steps (see the module docstring), up to t/T = passes:
-    a run whose knots follow its particle ends on the step grid, up to one base step past
-    it (``Config.slide_end``)."""
+def steady_mask(t_over_T, sliding, passes: float, start: float | None = None) -> np.ndarray:
+    """Boolean mask of the steady steps (see the module docstring; ``start`` as in
+    :func:`steady_start`), up to t/T = passes: a run whose knots follow its particle ends
+    on the step grid, up to one base step past it (``Config.slide_end``)."""
     t = np.asarray(t_over_T, dtype=float)
-    return np.asarray(sliding, dtype=bool) & (t >= steady_start(passes) - _TOL) & (t <= passes + _TOL)
+    return np.asarray(sliding, dtype=bool) & (t >= steady_start(passes, start) - _TOL) & (t <= passes + _TOL)
 
 
 def afc(t_over_T, mfc, mask, start: float | None = None, sliding=None, end: float | None = None) -> float:
@@ -64,13 +68,13 @@ def afc(t_over_T, mfc, mask, start: float | None = None, sliding=None, end: floa
     return float(np.sum(0.5 * (f[1:] + f[:-1]) * np.diff(t)) / span)
 
 
-def steady_afc(t_over_T, mfc, sliding, passes: float, mask=None) -> float:
+def steady_afc(t_over_T, mfc, sliding, passes: float, mask=None, start: float | None = None) -> float:
     """The AFC of a run of ``passes`` (SPEC §4): :func:`afc` over its steady window,
     t/T from :func:`steady_start` to ``passes``, interpolated at both ends (``mask``: the
     steady steps where the caller has them, else :func:`steady_mask`)."""
     if mask is None:
-        mask = steady_mask(t_over_T, sliding, passes)
-    return afc(t_over_T, mfc, mask, steady_start(passes), sliding, passes)
+        mask = steady_mask(t_over_T, sliding, passes, start)
+    return afc(t_over_T, mfc, mask, steady_start(passes, start), sliding, passes)
 
 
 def _between(t, f, i: int, x: float) -> float:
@@ -123,15 +127,16 @@ def peak_value(t, f, i: int) -> float:
 DRIFT_AFC, DRIFT_P2P = 0.01, 0.05
 
 
-def pass_drift(t_over_T, mfc, sliding, passes: float) -> tuple[float, float]:
+def pass_drift(t_over_T, mfc, sliding, passes: float, start: float | None = None) -> tuple[float, float]:
     """(AFC, P2P) of the last whole pass of the steady window minus those of the pass
     before it, each over its own pass (:func:`afc` interpolated at both ends, :func:`p2p`
     refined). A signal that is periodic in the window gives zeros; a transient that
     outlasts the first pass shows as a drift. NaN where the window, up to the last
-    sliding step reached, holds fewer than two whole passes."""
+    sliding step reached, holds fewer than two whole passes (``start`` as in
+    :func:`steady_start`; the passes are counted from it)."""
     t = np.asarray(t_over_T, dtype=float)
     sliding = np.asarray(sliding, dtype=bool)
-    start = steady_start(passes)
+    start = steady_start(passes, start)
     if not sliding.any():
         return math.nan, math.nan
     reached = min(passes, float(t[sliding].max()))
@@ -161,19 +166,19 @@ def summarize(result) -> dict:
     ``p2p_samples`` is the plain max − min of the steady steps; the drifts are those of
     :func:`pass_drift`.
     """
-    passes = result.config.loading.passes
+    passes, start = result.config.loading.passes, result.config.loading.steady_from
     t = result.steps["t_over_T"]
     mfc = result.steps["mfc"]
-    mask = steady_mask(t, result.sliding, passes)
-    afc_drift, p2p_drift = pass_drift(t, mfc, result.sliding, passes)
+    mask = steady_mask(t, result.sliding, passes, start)
+    afc_drift, p2p_drift = pass_drift(t, mfc, result.sliding, passes, start)
     return {
-        "afc": steady_afc(t, mfc, result.sliding, passes, mask),
+        "afc": steady_afc(t, mfc, result.sliding, passes, mask, start),
         "p2p": p2p(mfc, mask, t),
         "p2p_samples": p2p(mfc, mask),
         "afc_drift": afc_drift,
         "p2p_drift": p2p_drift,
         "n_steady": int(mask.sum()),
-        "steady_from": steady_start(passes),
+        "steady_from": steady_start(passes, start),
     }
 
 

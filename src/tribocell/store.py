@@ -44,7 +44,8 @@ def result_to_dataset(result: Result) -> xr.Dataset:
             raise ValueError(f"step field {name!r} has shape {values.shape}, expected ({n},)")
         data_vars[name] = ("step", values, {"units": UNITS[name]})
     sliding = np.asarray(result.sliding, dtype=bool)
-    steady = steady_mask(result.steps["t_over_T"], sliding, result.config.loading.passes)
+    steady = steady_mask(result.steps["t_over_T"], sliding, result.config.loading.passes,
+                         result.config.loading.steady_from)
     data_vars["sliding"] = ("step", sliding, {"long_name": "sliding step (not pressure ramp)"})
     data_vars["steady"] = ("step", steady, {"long_name": "step in the AFC/P2P window"})
     coords = {"step": np.arange(n)}
