@@ -132,8 +132,17 @@ def print_table(sweep_dir: Path) -> None:
         label, d = c["label"] or str(c["index"]), sweep_dir / c["dir"]
         total += 1
         if not is_finished(d):
-            failed = d / "failed.json"
-            why = json.loads(failed.read_text()).get("reason", "?") if failed.is_file() else "not run (yet)"
+            failed, ck = d / "failed.json", sweep_dir / ".checkpoints" / f"{c['dir']}.npz"
+            parts = []
+            if failed.is_file():
+                parts.append(f"failed: {json.loads(failed.read_text()).get('reason', '?')}")
+            if ck.is_file():  # running, or its job ran out of time: how far it got
+                from tribocell.checkpoint import load_checkpoint
+
+                state = load_checkpoint(ck)
+                parts.append(f"unfinished: {state.n_steps} steps to U = {abs(state.slide):.5g} µm in "
+                             f"{state.meta['wall_seconds']:.0f} s, {state.meta['status']}")
+            why = "; ".join(parts) or "not run (yet)"
             print(f"{label:<{w}} {'no':>9} {'':>11} {'':>7} {'':>11} {'':>6} {'':>7} {'':>8} {'':>9} {'':>9} "
                   f"{'':>10}  {why}")
             continue

@@ -35,3 +35,31 @@ def test_the_verdict_is_read_from_the_status():
                           ("; the state is unstable even as it stands (lowest ω² = -1): a snap", "snap"),
                           ("", "-")):
         assert v({"converged": False, "status": stop + tail}) == verdict
+
+
+def test_the_table_of_a_sweep_reads_its_cases(tmp_path, capsys):
+    """``--table`` after ``tribocell sweep`` of a ``--study`` file: a row per case with
+    the figures of its summary.json, and for a case not finished how far its checkpoint
+    got."""
+    import json
+    import shutil
+
+    from conftest import FLAT
+    from tribocell.cli import main
+
+    base = load_config(None, [f"{k}={json.dumps(v)}" for k, v in FLAT.items()])
+    cases = [("mu = 0.1", {"interface.mu": 0.1}), ("mu = 0.3", {"interface.mu": 0.3})]
+    hard_regimes.write_study(tmp_path / "box.toml", base, cases)
+    assert main(["sweep", str(tmp_path / "box.toml"), "--workers", "1", "--quiet", "--out", str(tmp_path / "run")]) == 0
+    study = load_study(tmp_path / "box.toml")
+    # the second case as if its job had run out of time: its directory gone, a checkpoint left
+    key = study.cases[1].key
+    (tmp_path / "run" / ".checkpoints").mkdir(exist_ok=True)
+    shutil.copy(tmp_path / "run" / key / "checkpoint.npz", tmp_path / "run" / ".checkpoints" / f"{key}.npz")
+    shutil.rmtree(tmp_path / "run" / key)
+    capsys.readouterr()
+    hard_regimes.print_table(tmp_path / "run")
+    rows = {ln.split("  ")[0].strip(): ln for ln in capsys.readouterr().out.splitlines()[1:] if ln.startswith("mu")}
+    first = json.loads((tmp_path / "run" / study.cases[0].key / "summary.json").read_text())
+    assert rows["mu = 0.1"].split()[3] == "yes" and f"{first['afc']:9.5f}".strip() in rows["mu = 0.1"]
+    assert "unfinished:" in rows["mu = 0.3"] and "steps to U = " in rows["mu = 0.3"]
