@@ -250,7 +250,8 @@ def _sweep(args: argparse.Namespace) -> int:
         print(f"not converged     {unconverged} finished case(s) stopped early (see status in study.nc)")
     if drifting:
         print(f"still drifting    {drifting} case(s) whose last two passes differ (afc_drift, p2p_drift in "
-              f"study.nc): their transient outlasts the first pass; run more passes")
+              f"study.nc): their transient outlasts the start of the steady window; run more passes "
+              f"with a later loading.steady_from")
     for key, reason in list(report.failed.items())[:5]:
         print(f"failed            {key}: {reason}")
     if report.interrupted:

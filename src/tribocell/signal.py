@@ -5,8 +5,9 @@ The MFC is dimensionless; time is the normalized time t/T (passes, T = W / v̄).
 Transient rule: the first pass (stick-to-slip build-up) is left out. With
 ``passes ≥ 2`` the steady part is the sliding steps with t/T ≥ 1; with fewer passes
 it is the second half of the sliding, t/T ≥ passes / 2; ``loading.steady_from`` sets
-the start instead (a transient that outlasts the first pass, :func:`pass_drift`). It ends at t/T = passes (a run
-whose knots follow its particle slides up to one base step past it, to end on the grid).
+the start instead (a transient that outlasts the first pass, :func:`pass_drift`). It
+ends at t/T = passes (a run whose knots follow its particle slides up to one base step
+past it, to end on the grid).
 """
 
 from __future__ import annotations

@@ -25,8 +25,8 @@ def simulate(config: Config | None = None, progress: bool = False, threads: int 
              resume: str | Path | Checkpoint | None = None) -> Result:
     """Run one unit cell through pressure loading and sliding; never loses what converged.
 
-    ``progress`` shows a bar over the pressure ramp, then one over the sliding passes. BLAS/MKL threads are pinned to
-    ``threads`` (one is fastest at these sizes). A run that stops early returns the
+    ``progress`` shows a bar over the pressure ramp, then one over the sliding passes.
+    BLAS/MKL threads are pinned to ``threads`` (one is fastest at these sizes). A run that stops early returns the
     steps converged so far with ``status`` saying why.
 
     ``checkpoint``: a file the run's state is saved to (:mod:`tribocell.checkpoint`)
@@ -69,7 +69,7 @@ def simulate(config: Config | None = None, progress: bool = False, threads: int 
             if ck is None:
                 stepper.approach()
                 if progress:
-                    ramp_bar = _ramp_bar(cfg.loading.pressure)
+                    ramp_bar = _RampBar(cfg.loading.pressure)
                 stepper.ramp(cfg.loading.ramp_steps, progress=ramp_bar.show if ramp_bar is not None else None)
                 if ramp_bar is not None:
                     ramp_bar.close()
@@ -138,7 +138,7 @@ def simulate(config: Config | None = None, progress: bool = False, threads: int 
                                "relaxations": stepper.relaxations})
 
 
-class _ramp_bar:
+class _RampBar:
     """A bar over the pressure ramp: the pressure reached (MPa) and, while the ramp cuts
     back, the size of its increment as a fraction of a ramp step."""
 
