@@ -328,3 +328,22 @@ def test_superpose_table_predicts_from_its_three_cases(tmp_path, client, capsys)
     assert "smallest at α = -1" in capsys.readouterr().out
     assert main(["plot", str(tmp_path), "--kind", "scan", "--cases", "1", "--alpha", "0",
                  "--out", str(tmp_path / "overlay.png")]) == 0
+
+
+def test_a_second_ctrl_c_while_the_workers_shut_down_still_writes_study_nc(tmp_path, monkeypatch):
+    """Ctrl-C pressed twice: the second arrives while the sweep's own cluster closes.
+    The sweep still counts its finished cases and writes study.nc from them."""
+    import tribocell.study as study_mod
+
+    close = study_mod._close
+
+    def interrupted_close(client):
+        close(client)
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(study_mod, "_close", interrupted_close)
+    study = _mu_study([0.1])
+    report = run_study(study, tmp_path / "o", workers=1, progress=False)
+    assert report.interrupted and report.done == [study.cases[0].key]
+    with xr.open_dataset(report.study_nc, engine="h5netcdf") as ds:
+        assert bool(ds["finished"].values.all()) and np.isfinite(ds["afc"].values).all()

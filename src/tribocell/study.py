@@ -493,7 +493,10 @@ def run_study(study: Study, out_dir: str | Path, *, workers: int | None = None,
             if bar is not None:
                 bar.close()
             if own is not None:
-                _close(own)
+                try:
+                    _close(own)
+                except KeyboardInterrupt:  # a second Ctrl-C while the workers shut down:
+                    report.interrupted = True  # study.nc is still written from what exists
         report.not_run = sorted(k for k in pending if not is_finished(out / k))
         if report.interrupted:  # the workers' own records then only say their connection went
             for k in report.not_run:
