@@ -90,6 +90,17 @@ def _verdict(r) -> str:
     return "-" if st is None else st.kind
 
 
+def _header(w: int) -> str:
+    return (f"{'case':<{w}} {'completed':>9} {'regularized':>11} {'relaxed':>7} {'semi-smooth':>11} {'jumps':>6} "
+            f"{'guarded':>7} {'wall s':>8} {'AFC':>9} {'P2P':>9} {'failure':>10}  status")
+
+
+def _bare_row(label: str, w: int, outcome: str, why: str) -> str:
+    """A row with no figures: a case that is invalid or has not finished."""
+    return (f"{label:<{w}} {outcome:>9} {'':>11} {'':>7} {'':>11} {'':>6} {'':>7} {'':>8} {'':>9} {'':>9} "
+            f"{'':>10}  {why}")
+
+
 def _file_verdict(summary: dict) -> str:
     """:func:`_verdict` from a finished case's files: the status sentence says it."""
     status = summary["status"]
@@ -125,8 +136,7 @@ def print_table(sweep_dir: Path) -> None:
 
     cases = json.loads((sweep_dir / MANIFEST_FILE).read_text())["cases"]
     w = max(len(c["label"] or str(c["index"])) for c in cases)
-    print(f"{'case':<{w}} {'completed':>9} {'regularized':>11} {'relaxed':>7} {'semi-smooth':>11} {'jumps':>6} "
-          f"{'guarded':>7} {'wall s':>8} {'AFC':>9} {'P2P':>9} {'failure':>10}  status")
+    print(_header(w))
     done = total = 0
     for c in cases:
         label, d = c["label"] or str(c["index"]), sweep_dir / c["dir"]
@@ -142,9 +152,7 @@ def print_table(sweep_dir: Path) -> None:
                 state = load_checkpoint(ck)
                 parts.append(f"unfinished: {state.n_steps} steps to U = {abs(state.slide):.5g} µm in "
                              f"{state.meta['wall_seconds']:.0f} s, {state.meta['status']}")
-            why = "; ".join(parts) or "not run (yet)"
-            print(f"{label:<{w}} {'no':>9} {'':>11} {'':>7} {'':>11} {'':>6} {'':>7} {'':>8} {'':>9} {'':>9} "
-                  f"{'':>10}  {why}")
+            print(_bare_row(label, w, "no", "; ".join(parts) or "not run (yet)"))
             continue
         s = json.loads((d / SUMMARY_FILE).read_text())
         n_ssn = int(read_result(d).attrs.get("count_semismooth_steps", 0))
@@ -180,11 +188,11 @@ def main(argv=None):
     else:  # without a particle the MR cases have nothing to set
         cases = [(label, over) for label, over in CASES
                  if not (args.homogeneous and any(k.startswith("master.particle") for k in over))]
+    if args.only:
+        cases = [(label, over) for label, over in cases if label in args.only]
     if args.study is not None:
         valid = []
         for label, over in cases:
-            if args.only and label not in args.only:
-                continue
             try:
                 base.with_overrides(over)
             except ConfigError as err:  # a study with one invalid case would not run at all
@@ -194,17 +202,13 @@ def main(argv=None):
         write_study(args.study, base, valid)
         print(f"wrote {args.study} ({len(valid)} cases) and its base config beside it")
         return
-    w = max(len(label) for label, _ in cases)
-    print(f"{'case':<{w}} {'completed':>9} {'regularized':>11} {'relaxed':>7} {'semi-smooth':>11} {'jumps':>6} "
-          f"{'guarded':>7} {'wall s':>8} {'AFC':>9} {'P2P':>9} {'failure':>10}  status")
+    w = max((len(label) for label, _ in cases), default=4)
+    print(_header(w))
     for label, over in cases:
-        if args.only and label not in args.only:
-            continue
         try:
             cfg = base.with_overrides(over)
         except ConfigError as err:  # e.g. a particle the case's geometry rejects
-            print(f"{label:<{w}} {'invalid':>9} {'':>11} {'':>7} {'':>11} {'':>6} {'':>7} {'':>8} {'':>9} {'':>9} "
-                  f"{'':>10}  {err}")
+            print(_bare_row(label, w, "invalid", str(err)))
             continue
         t0 = time.perf_counter()
         with time_limit(args.timeout):

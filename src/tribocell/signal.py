@@ -160,24 +160,26 @@ def is_drifting(afc_value: float, p2p_value: float, afc_drift: float, p2p_drift:
 
 
 def summarize(result) -> dict:
-    """``{"afc", "p2p", "p2p_samples", "afc_drift", "p2p_drift", "n_steady", "steady_from"}``
-    of a :class:`~tribocell.result.Result`.
+    """``{"afc", "p2p", "p2p_samples", "afc_drift", "p2p_drift", "drifting", "n_steady",
+    "steady_from"}`` of a :class:`~tribocell.result.Result`.
 
     ``p2p`` refines the extremes between the steps (:func:`p2p` with the times),
     ``p2p_samples`` is the plain max − min of the steady steps; the drifts are those of
-    :func:`pass_drift`.
+    :func:`pass_drift`, ``drifting`` the verdict of :func:`is_drifting`.
     """
     passes, start = result.config.loading.passes, result.config.loading.steady_from
     t = result.steps["t_over_T"]
     mfc = result.steps["mfc"]
     mask = steady_mask(t, result.sliding, passes, start)
     afc_drift, p2p_drift = pass_drift(t, mfc, result.sliding, passes, start)
+    afc_value, p2p_value = steady_afc(t, mfc, result.sliding, passes, mask, start), p2p(mfc, mask, t)
     return {
-        "afc": steady_afc(t, mfc, result.sliding, passes, mask, start),
-        "p2p": p2p(mfc, mask, t),
+        "afc": afc_value,
+        "p2p": p2p_value,
         "p2p_samples": p2p(mfc, mask),
         "afc_drift": afc_drift,
         "p2p_drift": p2p_drift,
+        "drifting": is_drifting(afc_value, p2p_value, afc_drift, p2p_drift),
         "n_steady": int(mask.sum()),
         "steady_from": steady_start(passes, start),
     }

@@ -26,8 +26,8 @@ def simulate(config: Config | None = None, progress: bool = False, threads: int 
     """Run one unit cell through pressure loading and sliding; never loses what converged.
 
     ``progress`` shows a bar over the pressure ramp, then one over the sliding passes.
-    BLAS/MKL threads are pinned to ``threads`` (one is fastest at these sizes). A run that stops early returns the
-    steps converged so far with ``status`` saying why.
+    BLAS/MKL threads are pinned to ``threads`` (one is fastest at these sizes). A run
+    that stops early returns the steps converged so far with ``status`` saying why.
 
     ``checkpoint``: a file the run's state is saved to (:mod:`tribocell.checkpoint`)
     after the ramp, every ``checkpoint_seconds`` while it slides, and at its end.

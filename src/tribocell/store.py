@@ -18,7 +18,7 @@ import xarray as xr
 
 from . import __version__
 from .result import STEP_FIELDS, Result
-from .signal import is_drifting, steady_mask, summarize
+from .signal import steady_mask, summarize
 from .units import UNIT_SYSTEM, UNITS
 
 RESULT_FILE = "result.nc"
@@ -134,7 +134,7 @@ def summary_dict(result: Result) -> dict:
         # signal.DRIFT_AFC / DRIFT_P2P of |AFC| + P2P: a transient outlasting the first pass
         "afc_drift": _finite_or_none(s["afc_drift"]),
         "p2p_drift": _finite_or_none(s["p2p_drift"]),
-        "drifting": is_drifting(s["afc"], s["p2p"], s["afc_drift"], s["p2p_drift"]),
+        "drifting": s["drifting"],
     }
 
 
