@@ -130,7 +130,9 @@ def write_study(path: Path, base, cases) -> None:
 
 def print_table(sweep_dir: Path) -> None:
     """The table of a sweep of a study written by ``--study``, from its files: each
-    case's summary.json and result.nc (semi-smooth steps), or why there is none."""
+    case's summary.json and result.nc (semi-smooth steps), or why there is none (as
+    ``tribocell status`` reads it: a failure, how far a checkpoint got)."""
+    from tribocell.status import sweep_status
     from tribocell.study import MANIFEST_FILE, is_finished
     from tribocell.store import SUMMARY_FILE, read_result
 
@@ -138,20 +140,16 @@ def print_table(sweep_dir: Path) -> None:
     w = max(len(c["label"] or str(c["index"])) for c in cases)
     print(_header(w))
     done = total = 0
-    for c in cases:
-        label, d = c["label"] or str(c["index"]), sweep_dir / c["dir"]
+    for c, row in zip(cases, sweep_status(sweep_dir)):
+        label, d = row.label, sweep_dir / c["dir"]
         total += 1
         if not is_finished(d):
-            failed, ck = d / "failed.json", sweep_dir / ".checkpoints" / f"{c['dir']}.npz"
             parts = []
-            if failed.is_file():
-                parts.append(f"failed: {json.loads(failed.read_text()).get('reason', '?')}")
-            if ck.is_file():  # running, or its job ran out of time: how far it got
-                from tribocell.checkpoint import load_checkpoint
-
-                state = load_checkpoint(ck)
-                parts.append(f"unfinished: {state.n_steps} steps to U = {abs(state.slide):.5g} µm in "
-                             f"{state.meta['wall_seconds']:.0f} s, {state.meta['status']}")
+            if row.state == "failed":
+                parts.append(f"failed: {row.note}")
+            if row.steps is not None:  # running, or its job ran out of time: how far it got
+                parts.append(f"unfinished: {row.steps} steps to U = {abs(row.slide):.5g} µm in "
+                             f"{row.wall_seconds:.0f} s")
             print(_bare_row(label, w, "no", "; ".join(parts) or "not run (yet)"))
             continue
         s = json.loads((d / SUMMARY_FILE).read_text())

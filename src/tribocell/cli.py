@@ -1,4 +1,4 @@
-"""Command line: ``tribocell run | sweep | superpose | plot | export`` (SPEC §7).
+"""Command line: ``tribocell run | sweep | status | superpose | plot | export`` (SPEC §7).
 
 Exit codes: 0 done (run converged), 1 bad input (message on stderr, no traceback),
 2 the run stopped early (its files are still written).
@@ -265,6 +265,14 @@ def _sweep(args: argparse.Namespace) -> int:
     return 0 if report.complete and not unconverged else 2
 
 
+def _status(args: argparse.Namespace) -> int:
+    from .status import format_rows, status
+
+    rows = [row for path in args.dirs for row in status(path)]  # every path is read before printing
+    print(format_rows(rows))
+    return 0
+
+
 def _superpose(args: argparse.Namespace) -> int:
     import numpy as np
 
@@ -379,6 +387,16 @@ def build_parser() -> argparse.ArgumentParser:
     sweep.add_argument("--out", metavar="DIR", help="sweep directory (default: runs/<study name>)")
     sweep.add_argument("--quiet", action="store_true", help="no progress bar")
     sweep.set_defaults(func=_sweep)
+
+    stat = sub.add_parser(
+        "status", help="where runs and sweeps stand",
+        description="Read run directories (tribocell run) and sweep directories (tribocell sweep) and "
+                    "print a row per run or case: converged, stopped (and why), interrupted, failed, "
+                    "unfinished (how far its checkpoint got, how long ago it was saved) or not started; "
+                    "steps, regularized steps, wall time, AFC and P2P. Reads files only: safe while "
+                    "the runs go on.")
+    stat.add_argument("dirs", nargs="+", metavar="DIR", help="run or sweep directory")
+    stat.set_defaults(func=_status)
 
     sup = sub.add_parser(
         "superpose", help="superposition predictor (SPEC §5 item 5)",
