@@ -106,6 +106,12 @@ def test_a_sweep_directory_has_a_row_per_case(tmp_path, capsys):
     assert rows["broken"].split()[0] == "failed" and rows["broken"].endswith("MemoryError: out of memory")
     assert rows["queued"].split() == ["not", "started", *["-"] * 6]
     assert count == "4 runs: 1 converged, 1 failed, 1 unfinished, 1 not started"
+    # a damaged checkpoint is reported on its row; the other rows still stand
+    (run / ".checkpoints" / f"{key}.npz").write_bytes(b"not a checkpoint")
+    assert main(["status", str(run)]) == 0
+    rows, count = _rows(capsys)
+    assert rows["mu 0.3"].split()[:2] == ["unfinished", "-"] and "checkpoint unreadable: " in rows["mu 0.3"]
+    assert rows["mu 0.1"].split()[0] == "converged" and count.startswith("4 runs: 1 converged")
 
 
 def test_a_path_that_is_no_run_is_refused_by_name(tmp_path, capsys):

@@ -64,7 +64,11 @@ def _ended(converged: bool, status: str) -> str:
 
 
 def _from_checkpoint(label: str, path: Path, state: str | None = None, note: str = "") -> RunStatus:
-    ck = load_checkpoint(path)
+    try:
+        ck = load_checkpoint(path)
+    except ConfigError as exc:  # another version's, or damaged: the other rows still count
+        return RunStatus(label=label, state=state or "unfinished",
+                         note="; ".join(x for x in (note, f"checkpoint unreadable: {exc}") if x))
     cfg = ck.config
     h_reg = ck.arrays.get("h_regularized")
     status = ck.meta["status"]
