@@ -106,6 +106,11 @@ def test_a_sweep_directory_has_a_row_per_case(tmp_path, capsys):
     assert rows["broken"].split()[0] == "failed" and rows["broken"].endswith("MemoryError: out of memory")
     assert rows["queued"].split() == ["not", "started", *["-"] * 6]
     assert count == "4 runs: 1 converged, 1 failed, 1 unfinished, 1 not started"
+    # the same rows for scripts
+    assert main(["status", str(run), "--json"]) == 0
+    js = json.loads(capsys.readouterr().out)
+    assert [r["state"] for r in js] == ["converged", "unfinished", "failed", "not started"]
+    assert js[0]["afc"] == first["afc"] and js[1]["steps"] == ck.n_steps and js[1]["slide"] == ck.slide
     # a damaged checkpoint is reported on its row; the other rows still stand
     (run / ".checkpoints" / f"{key}.npz").write_bytes(b"not a checkpoint")
     assert main(["status", str(run)]) == 0

@@ -269,7 +269,13 @@ def _status(args: argparse.Namespace) -> int:
     from .status import format_rows, status
 
     rows = [row for path in args.dirs for row in status(path)]  # every path is read before printing
-    print(format_rows(rows))
+    if args.json:
+        import dataclasses
+        import json
+
+        print(json.dumps([dataclasses.asdict(r) for r in rows], indent=1))
+    else:
+        print(format_rows(rows))
     return 0
 
 
@@ -396,6 +402,9 @@ def build_parser() -> argparse.ArgumentParser:
                     "steps, regularized steps, wall time, AFC and P2P. Reads files only: safe while "
                     "the runs go on.")
     stat.add_argument("dirs", nargs="+", metavar="DIR", help="run or sweep directory")
+    stat.add_argument("--json", action="store_true",
+                      help="a JSON list of the rows (label, state, passes, slide, total, steps, regularized, "
+                           "wall_seconds, afc, p2p, drifting, saved_ago, note) instead of the table")
     stat.set_defaults(func=_status)
 
     sup = sub.add_parser(
