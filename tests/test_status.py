@@ -82,6 +82,7 @@ def test_a_sweep_directory_has_a_row_per_case(tmp_path, capsys):
     study_file.write_text("\n".join(lines) + "\n")
     run = tmp_path / "run"
     assert main(["sweep", str(study_file), "--workers", "1", "--quiet", "--out", str(run)]) == 0
+    assert f"tribocell status {run}" in capsys.readouterr().out  # the sweep says how to watch it
     study = load_study(study_file)
     first = json.loads((run / study.cases[0].key / "summary.json").read_text())
     # the second case as if its job had run out of time: its directory gone, a checkpoint left

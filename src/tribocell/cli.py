@@ -237,6 +237,7 @@ def _sweep(args: argparse.Namespace) -> int:
     study = load_study(args.study)  # validates every case before anything starts
     out = Path(args.out) if args.out else Path("runs") / Path(args.study).stem
     print(f"study {study.name}: {len(study.cases)} cases ({study.kind}) -> {out}", flush=True)
+    print(f"where its cases stand, from another shell: tribocell status {out}", flush=True)
     report = run_study(study, out, workers=args.workers, scheduler=args.scheduler, progress=not args.quiet)
     import xarray as xr
 
