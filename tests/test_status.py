@@ -74,7 +74,8 @@ def test_an_interrupted_run_is_told_apart_from_a_stop(tmp_path, capsys, monkeypa
 
 def test_a_sweep_directory_has_a_row_per_case(tmp_path, capsys):
     """A real sweep, then the states a cluster leaves behind: a case whose job ran out of
-    time (its checkpoint only), one whose task failed, one not started."""
+    time (its checkpoint only; ``run --resume`` takes it only with ``--out``), one whose
+    task failed, one not started."""
     study_file = tmp_path / "s.toml"
     lines = ['[set]', *(f'"{k}" = {json.dumps(v)}' for k, v in FLAT.items()),
              '[[cases]]', 'label = "mu 0.1"', '"interface.mu" = 0.1',
@@ -91,6 +92,11 @@ def test_a_sweep_directory_has_a_row_per_case(tmp_path, capsys):
     shutil.copy(run / key / "checkpoint.npz", run / ".checkpoints" / f"{key}.npz")
     ck = load_checkpoint(run / ".checkpoints" / f"{key}.npz")
     shutil.rmtree(run / key)
+    # resumed by hand, such a case needs a directory of its own: the sweep's files stay as they are
+    assert main(["run", "--resume", str(run / ".checkpoints" / f"{key}.npz"), "--quiet"]) == 1
+    err = capsys.readouterr().err
+    assert "checkpoint of a sweep case" in err and "--out" in err
+    assert sorted(p.name for p in (run / ".checkpoints").iterdir()) == [f"{key}.npz"]
     manifest = json.loads((run / "manifest.json").read_text())
     manifest["cases"] += [{"index": 2, "label": "broken", "params": {}, "dir": "000000000001"},
                           {"index": 3, "label": "queued", "params": {}, "dir": "000000000002"}]

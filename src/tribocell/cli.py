@@ -34,6 +34,12 @@ def _run(args: argparse.Namespace) -> int:
         # the checkpoint's own config with the --set overrides, unless a CONFIG is given
         config = (load_config(args.config, args.set) if args.config else ck.config.with_overrides(args.set)).resolve()
         ck.check(config)
+        from .study import CHECKPOINT_DIR
+
+        if not args.out and ck.path.parent.name == CHECKPOINT_DIR:
+            # a sweep case's state: its run directory is the sweep's to publish
+            raise _InputError(f"{str(ck.path)!r} is the checkpoint of a sweep case; rerun the sweep to go on "
+                              f"with it, or give --out DIR for a run of its own")
         out = Path(args.out) if args.out else ck.path.parent
         print(f"resuming {str(ck.path)!r} at t/T = {abs(ck.slide) / config.cell.width:.4g} "
               f"({ck.n_steps} steps; it said: {ck.meta['status']})")
