@@ -170,6 +170,12 @@ def test_a_collapsing_near_void_says_so():
     assert det_f < solver_mod.NEAR_INVERSION < 0.5 < elsewhere
     comp = r.diagnostics["compression"]  # the numbers of the message, kept with the result
     assert comp.part == "particle" and comp.det_f == pytest.approx(det_f, rel=1e-2)
+    # and how far the cavity has closed (theory §10.4): its outline's area and the
+    # closest approach of its walls, against its diameter
+    area, gap, diameter = (float(x) for x in re.search(
+        r"outline of particle 0 encloses (\S+) of its area, and two of its points a quarter turn apart "
+        r"are (\S+) µm apart \(its diameter: (\S+) µm\)", r.status).groups())
+    assert 0 < area < 1 and 0 < gap < diameter / np.sqrt(2)  # closer than in the reference circle
 
 
 def test_fallback_passes_a_quasi_static_failure_and_marks_its_steps(monkeypatch, track_dynamic):

@@ -111,6 +111,15 @@ class Model:
                 self.particle_fraction = extra[1]
             if len(extra) > 2:
                 self.softness = extra[2]
+        #: the outlines of the particles softer than the matrix (theory §10.4), for the
+        #: failure message of a collapsing cavity; None without such particles
+        self.outlines = None
+        soft = [i for i, pt in enumerate(cfg.master.all_particles) if pt.mr < 1]
+        if soft and phase_fn is not None:
+            from .cavity import Outlines
+            from .phase import particle_circles
+
+            self.outlines = Outlines(particle_circles(cfg, mmap), master_mesh, soft)
         self.n_full = self.slave.n_dofs + self.master.n_dofs
         h_m = self.W / cfg.master.elements[1]
         G_m = cfg.master.shear_modulus
@@ -271,6 +280,14 @@ class Model:
         others = [v[0] for k, v in mins.items() if k != part]
         return Compression(mins[part][0], part, tuple(float(x) for x in mins[part][1]),
                            min(others) if others else float("nan"))
+
+    def outline_state(self, q: np.ndarray, U: float) -> list:
+        """How far each soft particle's outline has closed in the state (q, U)
+        (:class:`tribocell.cavity.Outline`; empty without soft particles)."""
+        if self.outlines is None:
+            return []
+        u = self.expand(q, U)
+        return self.outlines.state(u[self.master.dof0 : self.master.dof0 + self.master.n_dofs].reshape(-1, 2))
 
     def initial_state(self) -> ContactState:
         return self.contact.initial_state()

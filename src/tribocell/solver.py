@@ -1312,6 +1312,9 @@ class Stepper:
                     "volumetric barrier with a little strain gradient, solver.cavity_barrier = 30 and "
                     "solver.gradient_regularization = 0.01, carries some such cells on, at a cost in "
                     "physics: theory §10.2–10.3)")
+            outlines = self.model.outline_state(self.q, self.U)
+            if outlines:  # how far the cavity has closed (theory §10.4)
+                why += "; " + min(outlines, key=lambda o: o.area_ratio).describe()
         return why
 
     def _jump_clause(self) -> str:

@@ -1,0 +1,92 @@
+"""The outlines of soft particles, followed through the master's field (theory §10.4).
+
+A particle is a phase at the master's quadrature points (theory §10), so its boundary is
+no surface of the mesh. Its outline can still be followed: the points X_k of its
+reference circle, k = 0 … N−1 at angles θ_k = 2πk/N, lie at parameters (ξ_k, η_k) of the
+master's map (which is affine in η for fixed X, so the inverse is closed-form), and move
+with the master's B-spline field, x_k = X_k + u(ξ_k, η_k). Two figures tell how far a
+near-void's cavity has closed: the area the deformed outline encloses against the
+reference polygon's (the shoelace formula; a homogeneous deformation F scales it by det F
+exactly, as the B-splines reproduce linear fields), and the closest approach of two of
+its points at least a quarter turn apart (a distance of at least r√2 in the reference
+circle), where the walls would touch. The model has no contact between those walls;
+the failure message reports both, so a collapse is seen for what it is.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+#: points on each outline
+N_POINTS = 256
+
+
+@dataclass(frozen=True)
+class Outline:
+    """How far one particle's outline has closed in a state."""
+
+    index: int  # the particle, in the config's order
+    area_ratio: float  # area enclosed by the deformed outline / by the reference one
+    gap: float  # µm, closest approach of two outline points a quarter turn or more apart
+    where: tuple[float, float]  # reference position (µm) of one of those two points
+    diameter: float  # µm, 2r
+
+    def describe(self) -> str:
+        return (f"the outline of particle {self.index} encloses {self.area_ratio:.3g} of its area, and two "
+                f"of its points a quarter turn apart are {self.gap:.3g} µm apart (its diameter: "
+                f"{self.diameter:.3g} µm) near ({self.where[0]:.3g}, {self.where[1]:.3g}) µm")
+
+
+class Outlines:
+    """The outlines of the particles ``indices`` among ``circles`` (phase.Circle) on the
+    master's ``mesh`` (geometry.BodyMesh)."""
+
+    def __init__(self, circles, mesh, indices, n_points: int = N_POINTS):
+        bmap, bx, by = mesh.map, mesh.bx, mesh.by
+        W = bmap.width
+        theta = 2 * np.pi * np.arange(n_points) / n_points
+        self.W = W
+        self.indices = list(indices)
+        self.X, self.cp, self.w, self.r = [], [], [], []
+        for i in self.indices:
+            c = circles[i]
+            X = np.stack([c.x + c.r * np.cos(theta), c.y + c.r * np.sin(theta)], axis=1)  # unwrapped
+            xi = ((X[:, 0] - bmap.shift) / W) % 1.0
+            x = W * xi + bmap.shift
+            h = bmap.profile(x)
+            # Y = c + h(X)(1 − η) + H η, affine in η for fixed X
+            eta = (X[:, 1] - bmap.offset - h) / (bmap.height - h)
+            if np.any(eta < -1e-12) or np.any(eta > 1 + 1e-12):
+                raise ValueError(f"particle {i} reaches outside the master")
+            nx, ix = bx.eval(xi)
+            ny, iy = by.eval(np.clip(eta, 0.0, 1.0))
+            self.X.append(X)
+            self.cp.append((ix[:, None, :] + bx.n_functions * iy[:, :, None]).reshape(n_points, -1))
+            self.w.append((nx[:, None, :] * ny[:, :, None]).reshape(n_points, -1))
+            self.r.append(c.r)
+        # pairs a quarter turn or more apart
+        k = np.arange(n_points)
+        sep = np.abs((k[:, None] - k[None, :] + n_points // 2) % n_points - n_points // 2)
+        self._far = sep >= n_points // 4
+
+    def points(self, j: int, u_cp: np.ndarray) -> np.ndarray:
+        """Deformed points (N, 2) of outline ``j`` for control-point displacements ``u_cp``
+        (n_cp, 2) of the master."""
+        return self.X[j] + np.einsum("ka,kac->kc", self.w[j], u_cp[self.cp[j]])
+
+    def state(self, u_cp: np.ndarray) -> list[Outline]:
+        """Each outline's :class:`Outline` for control-point displacements ``u_cp``."""
+        out = []
+        for j, i in enumerate(self.indices):
+            x = self.points(j, u_cp)
+            X = self.X[j]
+            area = 0.5 * np.sum(x[:, 0] * np.roll(x[:, 1], -1) - np.roll(x[:, 0], -1) * x[:, 1])
+            ref = 0.5 * np.sum(X[:, 0] * np.roll(X[:, 1], -1) - np.roll(X[:, 0], -1) * X[:, 1])
+            d = np.linalg.norm(x[:, None, :] - x[None, :, :], axis=-1)
+            d = np.where(self._far, d, np.inf)
+            k = int(np.argmin(d) // d.shape[1])
+            out.append(Outline(i, float(area / ref), float(d.min()), (float(X[k, 0] % self.W), float(X[k, 1])),
+                               2 * self.r[j]))
+        return out
