@@ -388,3 +388,40 @@ def test_a_checkpoint_from_before_the_guard_record_resumes_with_its_steps_marked
     r = simulate(cfg.with_overrides({"loading.passes": 0.5}), resume=old)
     assert r.converged and r.n_steps > first.n_steps
     assert r["guarded"].all()  # the guard of its config, on throughout
+
+
+def test_a_run_that_stopped_is_retried_from_the_step_that_last_passed(tmp_path, monkeypatch):
+    """A run that stopped (step cut below the minimum) and is resumed with other settings
+    starts from the length of its last step that passed, not from the step below the
+    minimum where it stopped (one more failure there would end the retry at once)."""
+    from tribocell.solver import StepOutcome
+
+    path = tmp_path / CHECKPOINT_FILE
+    cfg = cell(GENTLE, **{"dynamics.fallback": False, "solver.piercing_guard_fallback": 0.0})
+    orig = Stepper.advance
+
+    def failing(self, U, p, sliding, v_fixed=None, probe=False):
+        if sliding and abs(U) > 3.0:  # a hard point past U = 3 µm (0.3 passes)
+            return StepOutcome(self.q, None, 0, False, "made to fail", [])
+        return orig(self, U, p, sliding, v_fixed, probe)
+
+    monkeypatch.setattr(Stepper, "advance", failing)
+    stopped = simulate(cfg, checkpoint=path)
+    assert stopped.status.startswith("step cut below the minimum") and "made to fail" in stopped.status
+    ck = load_checkpoint(path)
+    assert ck.meta["loop"]["dU"] < cfg.resolve().solver.min_step * ck.meta["loop"]["base"]
+    U = ck.arrays["h_slide"]
+    last = abs(U[-1] - U[-2])
+    monkeypatch.setattr(Stepper, "advance", orig)
+    tried = []
+
+    def logged(self, U, p, sliding, v_fixed=None, probe=False):
+        if sliding:
+            tried.append(abs(U - self.U))
+        return orig(self, U, p, sliding, v_fixed, probe)
+
+    monkeypatch.setattr(Stepper, "advance", logged)
+    retried = simulate(cfg, resume=ck)  # the hard point is gone: as with settings that pass it
+    assert retried.converged, retried.status
+    assert tried[0] == pytest.approx(last, rel=1e-12) and last > 2 * ck.meta["loop"]["dU"]
+    assert retried.n_steps > ck.n_steps

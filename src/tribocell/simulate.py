@@ -88,6 +88,17 @@ def simulate(config: Config | None = None, progress: bool = False, threads: int 
                     stepper.set_dynamic(cfg.dynamics.fallback_density)
                 if loop is not None and not in_fallback:
                     loop.release_at = None
+                status0 = ck.meta["status"]
+                if loop is not None and status0 not in ("running", "converged") \
+                        and not status0.startswith("interrupted"):
+                    # a run that stopped: its step control ended below the minimum step, where
+                    # one more failure would end the retry at once; the retry (with other
+                    # settings) starts from the length of the last step that passed
+                    U_h = stepper.history["slide"]
+                    last = abs(U_h[-1] - U_h[-2]) if len(U_h) >= 2 else 0.0
+                    loop.dU = min(last, loop.base) if last > 0 else loop.base
+                    loop.streak, loop.patience, loop.grown, loop.reset = 0, 2, False, False
+                    loop.recent.clear()
             slid = True
             if checkpoint is not None:
                 save()
