@@ -392,8 +392,9 @@ def test_a_checkpoint_from_before_the_guard_record_resumes_with_its_steps_marked
 
 def test_a_run_that_stopped_is_retried_from_the_step_that_last_passed(tmp_path, monkeypatch):
     """A run that stopped (step cut below the minimum) and is resumed with other settings
-    starts from the length of its last step that passed, not from the step below the
-    minimum where it stopped (one more failure there would end the retry at once)."""
+    starts from the length of its last step that passed (at least 16 minimum steps, where
+    a fallback starts), not from the step below the minimum where it stopped (one more
+    failure there would end the retry at once)."""
     from tribocell.solver import StepOutcome
 
     path = tmp_path / CHECKPOINT_FILE
@@ -423,5 +424,7 @@ def test_a_run_that_stopped_is_retried_from_the_step_that_last_passed(tmp_path, 
     monkeypatch.setattr(Stepper, "advance", logged)
     retried = simulate(cfg, resume=ck)  # the hard point is gone: as with settings that pass it
     assert retried.converged, retried.status
-    assert tried[0] == pytest.approx(last, rel=1e-12) and last > 2 * ck.meta["loop"]["dU"]
+    base, min_step = ck.meta["loop"]["base"], cfg.resolve().solver.min_step
+    assert tried[0] == pytest.approx(max(last, 16 * min_step * base), rel=1e-12)
+    assert tried[0] > 2 * ck.meta["loop"]["dU"]
     assert retried.n_steps > ck.n_steps

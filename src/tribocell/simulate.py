@@ -93,10 +93,11 @@ def simulate(config: Config | None = None, progress: bool = False, threads: int 
                         and not status0.startswith("interrupted"):
                     # a run that stopped: its step control ended below the minimum step, where
                     # one more failure would end the retry at once; the retry (with other
-                    # settings) starts from the length of the last step that passed
+                    # settings) starts from the length of the last step that passed, and at
+                    # least from where a fallback starts (16 minimum quasi-static steps)
                     U_h = stepper.history["slide"]
                     last = abs(U_h[-1] - U_h[-2]) if len(U_h) >= 2 else 0.0
-                    loop.dU = min(last, loop.base) if last > 0 else loop.base
+                    loop.dU = min(max(last, 16 * cfg.solver.min_step * loop.base), loop.base)
                     loop.streak, loop.patience, loop.grown, loop.reset = 0, 2, False, False
                     loop.recent.clear()
             slid = True
