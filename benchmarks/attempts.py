@@ -134,6 +134,13 @@ def main(argv=None):
             fail = [x for x in a if not x["ok"]]
             print(f"{phase:<9}{len(a):>9}{len(fail):>8}{sum(x['solves'] for x in a):>8}"
                   f"{sum(x['solves'] for x in fail):>11}{sum(x['seconds'] for x in a):>9.1f}")
+    reasons = {}
+    for x in log:
+        if not x["ok"]:
+            key = x["reason"].split(":")[0].split(" (")[0]
+            reasons[key] = reasons.get(key, 0) + 1
+    for k, n in sorted(reasons.items(), key=lambda kv: -kv[1]):
+        print(f"  failed: {n:4d} × {k}")
     steps = steps_of(log)
     if steps:
         print()

@@ -132,7 +132,7 @@ def print_table(sweep_dir: Path) -> None:
     """The table of a sweep of a study written by ``--study``, from its files: each
     case's summary.json and result.nc (semi-smooth steps), or why there is none (as
     ``tribocell status`` reads it: a failure, how far a checkpoint got)."""
-    from tribocell.status import sweep_status
+    from tribocell.status import case_status
     from tribocell.study import MANIFEST_FILE, is_finished
     from tribocell.store import SUMMARY_FILE, read_result
 
@@ -140,11 +140,11 @@ def print_table(sweep_dir: Path) -> None:
     w = max(len(c["label"] or str(c["index"])) for c in cases)
     print(_header(w))
     done = total = 0
-    for c, row in zip(cases, sweep_status(sweep_dir)):
-        label, d = row.label, sweep_dir / c["dir"]
+    for c in cases:
+        label, d = c["label"] or str(c["index"]), sweep_dir / c["dir"]
         total += 1
         if not is_finished(d):
-            parts = []
+            row, parts = case_status(sweep_dir, c), []
             if row.state == "failed":
                 parts.append(f"failed: {row.note}")
             if row.steps is not None:  # running, or its job ran out of time: how far it got

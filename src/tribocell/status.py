@@ -111,25 +111,24 @@ def run_status(run_dir: str | Path, label: str | None = None) -> RunStatus:
                       f"nor a sweep directory ({MANIFEST_FILE})")
 
 
+def case_status(sweep_dir: str | Path, case: dict) -> RunStatus:
+    """The state of one case of the sweep in ``sweep_dir`` (an entry of its manifest)."""
+    sweep_dir = Path(sweep_dir)
+    label, d = case["label"] or str(case["index"]), sweep_dir / case["dir"]
+    if is_finished(d):
+        return run_status(d, label)
+    failed = d / FAILED_FILE
+    reason = json.loads(failed.read_text()).get("reason", "?") if failed.is_file() else ""
+    ck = sweep_dir / CHECKPOINT_DIR / f"{case['dir']}.npz"
+    if ck.is_file():  # running, or its job ran out of time: how far it got
+        return _from_checkpoint(label, ck, "failed" if reason else "unfinished", reason)
+    return RunStatus(label=label, state="failed" if reason else "not started", note=reason)
+
+
 def sweep_status(sweep_dir: str | Path) -> list[RunStatus]:
     """One :class:`RunStatus` per case of the sweep in ``sweep_dir`` (manifest order)."""
-    sweep_dir = Path(sweep_dir)
-    cases = json.loads((sweep_dir / MANIFEST_FILE).read_text())["cases"]
-    rows = []
-    for c in cases:
-        label, d = c["label"] or str(c["index"]), sweep_dir / c["dir"]
-        ck = sweep_dir / CHECKPOINT_DIR / f"{c['dir']}.npz"
-        if is_finished(d):
-            rows.append(run_status(d, label))
-            continue
-        failed = d / FAILED_FILE
-        reason = json.loads(failed.read_text()).get("reason", "?") if failed.is_file() else ""
-        state = "failed" if reason else "unfinished"
-        if ck.is_file():  # running, or its job ran out of time: how far it got
-            rows.append(_from_checkpoint(label, ck, state, reason))
-        else:
-            rows.append(RunStatus(label=label, state=state if reason else "not started", note=reason))
-    return rows
+    cases = json.loads((Path(sweep_dir) / MANIFEST_FILE).read_text())["cases"]
+    return [case_status(sweep_dir, c) for c in cases]
 
 
 def status(path: str | Path) -> list[RunStatus]:
