@@ -251,7 +251,8 @@ def test_phase_and_energy_vary_smoothly_with_alpha():
         K, G, m = ph.moduli(12 * 0.625, 0.625, 0)
         f = np.zeros_like(u)
         energies.append(assemble_bulk(u, mesh.conn, mesh.dNdX, mesh.wdet, m, K, G, 0, False, f,
-                                      np.zeros((1, 1, 1), np.int64), np.zeros(0))[0])
+                                      np.zeros((1, 1, 1), np.int64), np.zeros(0), np.zeros((0, 0)),
+                                      np.zeros((0, 0)))[0])
         areas.append(ph.quadrature_area(mesh.wdet)[0])
     e = np.array(energies)
     spread = e.max() - e.min()

@@ -8,16 +8,20 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from .materials import stress_tangent
+from .materials import linear_stress_tangent, stress_tangent
 
 
 @njit(cache=True)
-def assemble_bulk(u, conn, dNdX, wdet, model, Kq, Gq, dof0, want_matrix, f_out, slots, data):
+def assemble_bulk(u, conn, dNdX, wdet, model, Kq, Gq, dof0, want_matrix, f_out, slots, data, KLq, GLq):
     """Internal forces (added to f_out) and tangent of one body (added to the CSR data).
 
     u: full displacement vector of all bodies; dof0: offset of this body's dofs.
     Kq, Gq: (n_el, n_q) moduli at quadrature points (MPa); model: (n_el, n_q) material
     ids (:data:`tribocell.materials.MODELS`), so a particle may have its own model.
+    KLq, GLq: (n_el, n_q) moduli of a small-strain linear energy added at each point
+    (theory §10.5: the share of a particle integrated as a linear fictitious material),
+    or (0, 0) arrays where there is none. A point whose hyperelastic moduli are both 0
+    has no hyperelastic energy, so its J is not checked.
     slots[e, r, c]: the CSR position of element e's entry (r, c), −1 where a dof is
     constrained; data: the CSR values (unused when ``want_matrix`` is False).
 
@@ -34,6 +38,7 @@ def assemble_bulk(u, conn, dNdX, wdet, model, Kq, Gq, dof0, want_matrix, f_out, 
     ke = np.empty((n_d, n_d))
     energy = 0.0
     jmin = np.inf
+    linear = KLq.shape[0] > 0
     for e in range(n_el):
         if want_matrix:
             ke[:, :] = 0.0
@@ -47,11 +52,18 @@ def assemble_bulk(u, conn, dNdX, wdet, model, Kq, Gq, dof0, want_matrix, f_out, 
                 f10 += u[d + 1] * g0
                 f11 += u[d + 1] * g1
             F[0, 0], F[0, 1], F[1, 0], F[1, 1] = f00, f01, f10, f11
-            psi, J = stress_tangent(model[e, q], Kq[e, q], Gq[e, q], F, P, A)
-            if J < jmin:
-                jmin = J
-            if J <= 0.0:
-                continue
+            if Kq[e, q] > 0.0 or Gq[e, q] > 0.0:
+                psi, J = stress_tangent(model[e, q], Kq[e, q], Gq[e, q], F, P, A)
+                if J < jmin:
+                    jmin = J
+                if J <= 0.0:
+                    continue
+            else:
+                psi = 0.0
+                P[:, :] = 0.0
+                A[:, :, :, :] = 0.0
+            if linear and (KLq[e, q] > 0.0 or GLq[e, q] > 0.0):
+                psi += linear_stress_tangent(KLq[e, q], GLq[e, q], F, P, A)
             w = wdet[e, q]
             energy += psi * w
             for a in range(n_loc):

@@ -277,6 +277,11 @@ class Solver(_Model):
     cavity_barrier: Annotated[float, Field(ge=0, le=1000)] = 0.0
     #: J_b: the volume ratio below which the barrier acts
     cavity_barrier_j: Annotated[float, Field(gt=0, lt=1)] = 0.3
+    #: MR bound of the linear void (theory §10.5): the share of every particle with
+    #: MR ≤ this value is integrated with the small-strain linear energy of its moduli
+    #: (a fictitious material that cannot invert), the matrix's share of each point
+    #: stays hyperelastic; 0 (default): off, every particle is hyperelastic
+    linear_void: Annotated[float, Field(ge=0, le=0.01)] = 0.0
     #: contact of the slave's surface with itself (theory §5.10): a penalty ½ ε_N g² where
     #: a point of the slave's surface lies inside another part of it, so that the flanks
     #: of a valley that folds shut under the pressure meet instead of passing through

@@ -79,6 +79,27 @@ def stress_tangent(model, K, G, F, P, A):
     return psi, J
 
 
+@njit(cache=True)
+def linear_stress_tangent(K, G, F, P, A):
+    """Add the small-strain isotropic energy ψ_L = λ/2 (tr ε)² + G ε:ε, ε = sym(F − I),
+    λ = K − 2G/3 (theory eq. 10.11), to P and A; return ψ_L. Defined for every F."""
+    lam = K - 2.0 * G / 3.0
+    e00 = F[0, 0] - 1.0
+    e11 = F[1, 1] - 1.0
+    e01 = 0.5 * (F[0, 1] + F[1, 0])
+    tr = e00 + e11
+    P[0, 0] += lam * tr + 2.0 * G * e00
+    P[1, 1] += lam * tr + 2.0 * G * e11
+    P[0, 1] += 2.0 * G * e01
+    P[1, 0] += 2.0 * G * e01
+    for i in range(2):
+        for k in range(2):
+            A[i, i, k, k] += lam
+            A[i, k, i, k] += G
+            A[i, k, k, i] += G
+    return 0.5 * lam * tr * tr + G * (e00 * e00 + e11 * e11 + 2.0 * e01 * e01)
+
+
 def energy(model: str, K: float, G: float, F: np.ndarray) -> float:
     """ψ(F) for a 2×2 deformation gradient (reference implementation for tests)."""
     F = np.asarray(F, float)

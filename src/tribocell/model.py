@@ -20,7 +20,7 @@ assembling straight into the reduced CSR pattern computes Tᵀ K T without formi
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 import scipy.sparse as sp
@@ -41,6 +41,10 @@ class Body:
     model: np.ndarray  # (n_el, n_q) material ids (materials.MODELS) per quadrature point
     Kq: np.ndarray
     Gq: np.ndarray
+    #: (n_el, n_q) moduli of the linear fictitious share of each point (theory §10.5),
+    #: or (0, 0) arrays where the body has none
+    KLq: np.ndarray = field(default_factory=lambda: np.zeros((0, 0)))
+    GLq: np.ndarray = field(default_factory=lambda: np.zeros((0, 0)))
 
     @property
     def n_dofs(self) -> int:
@@ -111,6 +115,8 @@ class Model:
                 self.particle_fraction = extra[1]
             if len(extra) > 2:
                 self.softness = extra[2]
+            if len(extra) > 4:  # the linear void (theory §10.5)
+                self.master.KLq, self.master.GLq = extra[3], extra[4]
         #: the outlines of the particles softer than the matrix (theory §10.4), for the
         #: failure message of a collapsing cavity; None without such particles
         self.outlines = None
@@ -389,7 +395,7 @@ class Model:
         for body, slots in zip((self.slave, self.master), self._bulk_slots):
             e, j = assemble_bulk(u, body.mesh.conn, body.mesh.dNdX, body.mesh.wdet, body.model,
                                  body.Kq, body.Gq, body.dof0, want_matrix, f, slots,
-                                 data if want_matrix else self._no_data)
+                                 data if want_matrix else self._no_data, body.KLq, body.GLq)
             energy += e
             jmin = min(jmin, j)
         if self._gradient is not None:

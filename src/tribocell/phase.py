@@ -95,6 +95,24 @@ class Phase:
         return Kq, Gq, mixed_models(self.circles, self.phi, model_m)
 
 
+    def linear_split(self, K_m: float, G_m: float, bound: float):
+        """(Kq, Gq, KLq, GLq) of the linear void (theory §10.5): the particles with
+        MR ≤ ``bound`` leave the hyperelastic moduli (Kq, Gq) with their share and carry
+        it as the moduli (KLq, GLq) of a small-strain linear energy. Where they fill a
+        tile (to 1e-9) its hyperelastic moduli are exactly 0, so its J is not checked."""
+        void = [i for i, c in enumerate(self.circles) if c.shear_modulus <= bound * G_m]
+        rest = [i for i in range(len(self.circles)) if i not in void]
+        K, G = mixed_moduli([self.circles[i] for i in rest], self.phi[rest], K_m, G_m, self.graded)
+        fv = self.phi[void].sum(axis=0)
+        K = np.maximum(K - fv * K_m, 0.0)
+        G = np.maximum(G - fv * G_m, 0.0)
+        full = fv > 1.0 - 1e-9
+        K[full], G[full] = 0.0, 0.0
+        KL = sum(self.phi[i] * self.circles[i].bulk_modulus for i in void)
+        GL = sum(self.phi[i] * self.circles[i].shear_modulus for i in void)
+        return K, G, KL * np.ones_like(K), GL * np.ones_like(G)
+
+
 def particle_circles(cfg, master_map) -> list[Circle]:
     """Circles of a resolved config's particles (SPEC §2): centre x = W/2 (1 + α),
     y = mean contact line + 0.3 µm + d; K_p = bulk_ratio · G_p, G_p = MR · G_m."""
@@ -315,13 +333,20 @@ def master_phase(cfg, master_map=None, n_gauss: int | None = None, mesh=None) ->
 def phase_fn(cfg):
     """``Model``'s hook: mesh → (Kq, Gq, model_q, fraction, softness) for the particles of
     ``cfg`` (fraction: the particle fraction of each quadrature tile; softness:
-    :meth:`Phase.softness`)."""
+    :meth:`Phase.softness`), and the linear void's (KLq, GLq) after them where
+    ``solver.linear_void`` takes a particle (with Kq, Gq the matrix's share)."""
     m = cfg.master
 
     def fn(mesh):
         n_gauss = math.isqrt(mesh.wdet.shape[1])
         ph = master_phase(cfg, mesh.map, n_gauss, mesh)
-        return (*ph.moduli(m.bulk_ratio * m.shear_modulus, m.shear_modulus, MODELS[m.material]), ph.fraction,
-                ph.softness(m.shear_modulus))
+        K_m, G_m = m.bulk_ratio * m.shear_modulus, m.shear_modulus
+        Kq, Gq, model = ph.moduli(K_m, G_m, MODELS[m.material])
+        out = (Kq, Gq, model, ph.fraction, ph.softness(G_m))
+        bound = cfg.solver.linear_void
+        if bound > 0 and any(p.mr <= bound for p in m.all_particles):
+            Kq, Gq, KL, GL = ph.linear_split(K_m, G_m, bound)
+            out = (Kq, Gq, model, ph.fraction, ph.softness(G_m), KL, GL)
+        return out
 
     return fn

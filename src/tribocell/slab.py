@@ -25,6 +25,7 @@ W, H = 1.0, 0.6
 G_M, BULK_RATIO = 0.625, 12.0
 RADIUS, Y_C = 0.2185, 0.3  # the default particle (VF 0.25), at mid-height
 DEGREE = 2
+_NONE = np.zeros((0, 0))  # no linear void (theory §10.5)
 
 
 class Slab:
@@ -75,7 +76,7 @@ class Slab:
         self.linear.reanalyse()
         for _ in range(12):
             f, data = np.zeros(self.nd), np.zeros(self.nnz)
-            assemble_bulk(u, m.conn, m.dNdX, m.wdet, self.ids, Kq, Gq, 0, True, f, self.slots, data)
+            assemble_bulk(u, m.conn, m.dNdX, m.wdet, self.ids, Kq, Gq, 0, True, f, self.slots, data, _NONE, _NONE)
             R = f[self.free]
             if np.max(np.abs(R)) < 1e-13 * np.max(np.abs(f)):
                 break

@@ -1306,15 +1306,19 @@ class Stepper:
         if not c.det_f < NEAR_INVERSION:
             return ""
         why = "; the last converged state is near inversion: " + c.describe()
-        if c.part == "particle":
+        if c.part == "particle" and self.model.master.KLq.size:  # the linear void, theory §10.5
+            why += (": the cavity is closing; the linear void (solver.linear_void) lets its points invert, so "
+                    "nothing but the volumetric barrier (solver.cavity_barrier, theory §10.3) keeps its walls "
+                    "from passing through each other" + (", and here they have" if c.det_f < 0 else ""))
+        elif c.part == "particle":
             why += (": the particle is collapsing, as a near-void does under this pressure: its material "
                     "folds, and the model has no contact between the walls of a closing cavity (a "
                     "volumetric barrier with a little strain gradient, solver.cavity_barrier = 30 and "
                     "solver.gradient_regularization = 0.01, carries some such cells on, at a cost in "
                     "physics: theory §10.2–10.3)")
-            outlines = self.model.outline_state(self.q, self.U)
-            if outlines:  # how far the cavity has closed (theory §10.4)
-                why += "; " + min(outlines, key=lambda o: o.area_ratio).describe()
+        outlines = self.model.outline_state(self.q, self.U) if c.part == "particle" else []
+        if outlines:  # how far the cavity has closed (theory §10.4)
+            why += "; " + min(outlines, key=lambda o: o.area_ratio).describe()
         return why
 
     def _jump_clause(self) -> str:
