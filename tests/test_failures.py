@@ -165,6 +165,7 @@ def test_a_collapsing_near_void_says_so():
     assert "near inversion" in r.status and "in a particle of the master" in r.status, r.status
     assert "closing cavity" in r.status and "folds" in r.status
     assert "solver.cavity_barrier" in r.status  # and what may carry the cell on
+    assert "solver.linear_void" in r.status
     det_f, elsewhere = (float(x) for x in
                         re.search(r"det F = (\S+) .*elsewhere ≥ (\S+)\)", r.status).groups())
     assert det_f < solver_mod.NEAR_INVERSION < 0.5 < elsewhere

@@ -1315,7 +1315,9 @@ class Stepper:
                     "folds, and the model has no contact between the walls of a closing cavity (a "
                     "volumetric barrier with a little strain gradient, solver.cavity_barrier = 30 and "
                     "solver.gradient_regularization = 0.01, carries some such cells on, at a cost in "
-                    "physics: theory §10.2–10.3)")
+                    "physics: theory §10.2–10.3; so does the barrier over a void whose share is linear, "
+                    "solver.linear_void = 0.001 with solver.cavity_barrier = 30, without the strain "
+                    "gradient: theory §10.5)")
         outlines = self.model.outline_state(self.q, self.U) if c.part == "particle" else []
         if outlines:  # how far the cavity has closed (theory §10.4)
             why += "; " + min(outlines, key=lambda o: o.area_ratio).describe()
