@@ -94,7 +94,6 @@ class Phase:
         Kq, Gq = mixed_moduli(self.circles, self.phi, K_m, G_m, self.graded)
         return Kq, Gq, mixed_models(self.circles, self.phi, model_m)
 
-
     def linear_split(self, K_m: float, G_m: float, bound: float):
         """(Kq, Gq, KLq, GLq) of the linear void (theory §10.5): the particles with
         MR ≤ ``bound`` leave the hyperelastic moduli (Kq, Gq) with their share and carry
