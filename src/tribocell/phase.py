@@ -341,11 +341,10 @@ def phase_fn(cfg):
         ph = master_phase(cfg, mesh.map, n_gauss, mesh)
         K_m, G_m = m.bulk_ratio * m.shear_modulus, m.shear_modulus
         Kq, Gq, model = ph.moduli(K_m, G_m, MODELS[m.material])
-        out = (Kq, Gq, model, ph.fraction, ph.softness(G_m))
+        linear = ()
         bound = cfg.solver.linear_void
         if bound > 0 and any(p.mr <= bound for p in m.all_particles):
-            Kq, Gq, KL, GL = ph.linear_split(K_m, G_m, bound)
-            out = (Kq, Gq, model, ph.fraction, ph.softness(G_m), KL, GL)
-        return out
+            Kq, Gq, *linear = ph.linear_split(K_m, G_m, bound)
+        return (Kq, Gq, model, ph.fraction, ph.softness(G_m), *linear)
 
     return fn

@@ -17,7 +17,7 @@ from .checkpoint import Checkpoint, load_checkpoint, save_checkpoint
 from .config import Config
 from .model import Model
 from .result import STEP_FIELDS, Result
-from .solver import SolverFailure, Stepper
+from .solver import RESTART_STEPS, SolverFailure, Stepper
 
 
 def simulate(config: Config | None = None, progress: bool = False, threads: int = 1,
@@ -94,10 +94,10 @@ def simulate(config: Config | None = None, progress: bool = False, threads: int 
                     # a run that stopped: its step control ended below the minimum step, where
                     # one more failure would end the retry at once; the retry (with other
                     # settings) starts from the length of the last step that passed, and at
-                    # least from where a fallback starts (16 minimum quasi-static steps)
+                    # least from where a fallback starts (RESTART_STEPS minimum quasi-static steps)
                     U_h = stepper.history["slide"]
                     last = abs(U_h[-1] - U_h[-2]) if len(U_h) >= 2 else 0.0
-                    loop.dU = min(max(last, 16 * cfg.solver.min_step * loop.base), loop.base)
+                    loop.dU = min(max(last, RESTART_STEPS * cfg.solver.min_step * loop.base), loop.base)
                     loop.streak, loop.patience, loop.grown, loop.reset = 0, 2, False, False
                     loop.recent.clear()
             slid = True

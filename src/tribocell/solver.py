@@ -580,6 +580,9 @@ class SemiSmooth:
 
 #: the most converged steps the slide's step control waits before it doubles the step
 MAX_PATIENCE = 16
+#: a restart of the slide's step control (a fallback, the guard's last resort, the retry
+#: of a stopped run) begins from this many minimum quasi-static steps
+RESTART_STEPS = 16
 
 
 @dataclass
@@ -1241,7 +1244,7 @@ class Stepper:
                 if dyn.fallback and dyn.density is None:
                     self._fall_back(L, sgn, min_qs)
                 else:
-                    L.dU = 16 * min_qs if self.dynamic else base
+                    L.dU = RESTART_STEPS * min_qs if self.dynamic else base
                     L.patience, L.grown = 2, False
                 if progress is not None:
                     progress(0.0)
@@ -1264,7 +1267,7 @@ class Stepper:
             self.set_dynamic(dyn.fallback_density)
             self.fallbacks += 1
         L.release_at = self.U + sgn * dyn.fallback_hold * self.W
-        L.dU = 16 * min_qs
+        L.dU = RESTART_STEPS * min_qs
         L.patience, L.grown = 2, False
 
     def _switch_guard(self) -> bool:
