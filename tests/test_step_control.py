@@ -7,18 +7,19 @@ import pytest
 
 from tests.conftest import GENTLE, cell
 from tribocell.model import Model
-from tribocell.solver import MAX_PATIENCE, Stepper
+from tribocell.solver import MAX_PATIENCE, Stepper, SolverFailure, step_length
 
 
-def scripted(monkeypatch, longest, probes=None):
+def scripted(monkeypatch, longest, probes=None, shortest=0.0):
     """Replace the step's solve by one that passes every step up to ``longest(U)`` µm and
-    fails every longer one; returns the record of tried steps (length, passed). The
-    ``probe`` flag of each tried step goes to ``probes``, where a list is given."""
+    fails every longer one (and every one shorter than ``shortest`` µm); returns the record
+    of tried steps (length, passed). The ``probe`` flag of each tried step goes to
+    ``probes``, where a list is given."""
     tried = []
 
     def advance(self, U, p, sliding, v_fixed=None, probe=False):
         step = abs(U - self.U)
-        ok = step <= longest(self.U) * (1 + 1e-9)
+        ok = shortest * (1 - 1e-9) <= step <= longest(self.U) * (1 + 1e-9)
         tried.append((step, ok))
         if probes is not None:
             probes.append(probe)
@@ -207,3 +208,64 @@ def test_a_step_at_the_minimum_is_kept_whatever_its_local_error():
     assert "dynamics.error_tol" in reasons[4.0]
     t = st.newton.timings
     assert t["n_time_over_at_min_step"] == 2 and t["n_time_rejected"] == 1
+
+
+def test_step_length_keeps_to_the_grid_and_leaves_no_sliver():
+    """theory §7.4: the step ends at the next grid point j·base − s or at the end; it is
+    never shorter than the minimum step for want of room, and leaves no sliver shorter
+    than that before a grid point or the end."""
+    b, m, s = 0.1, 1e-4, 0.03  # base, minimum step, knot offset (µm)
+    # clipped to the grid point after a cut-back, and it lands there
+    assert step_length(0.03, b, 1.0, b, 0.0, m) == (pytest.approx(0.07), True)
+    assert step_length(0.0, 0.25 * b, 1.0, b, 0.0, m) == (pytest.approx(0.25 * b), False)
+    # the grid follows the knots' offset: points at j·b − s
+    assert step_length(0.0, b, 1.0, b, s, m) == (pytest.approx(b - s), True)
+    # a grid point closer ahead than the minimum step is stepped over (the step is dU,
+    # to 2b + 0.3 m here, where before it was the 0.3 m left)
+    step, on = step_length(2 * b - 0.3 * m, 0.5 * b, 1.0, b, 0.0, m)
+    assert step == pytest.approx(0.5 * b) and not on
+    # ... and where dU would stop short of the next one by less, it goes on to it
+    step, on = step_length(2 * b - 0.3 * m, b, 1.0, b, 0.0, m)
+    assert step == pytest.approx(b + 0.3 * m) and on
+    step, on = step_length(0.0, b - 0.5 * m, 1.0, b, 0.0, m)
+    assert step == pytest.approx(b) and on
+    # at the minimum step exactly, no stretch: a sliver of m is a legal step
+    assert step_length(0.0, b - 2 * m, 1.0, b, 0.0, m)[0] == pytest.approx(b - 2 * m)
+    # never past the end, and no sliver before it
+    assert step_length(0.95, b, 1.0, b, 0.0, m)[0] == pytest.approx(0.05)
+    assert step_length(1.0 - b - 0.5 * m, b, 1.0, b, 0.0, m)[0] == pytest.approx(b + 0.5 * m)
+    # sliding to the left mirrors it
+    assert step_length(-0.03, b, -1.0, b, 0.0, m) == (pytest.approx(0.07), True)
+    step, on = step_length(-2 * b + 0.3 * m, 0.5 * b, -1.0, b, 0.0, m)
+    assert step == pytest.approx(0.5 * b) and not on
+
+
+def test_a_grid_point_closer_than_the_minimum_step_does_not_end_the_slide(stepper, monkeypatch):
+    """A dynamic slide 0.3 minimum steps short of a grid point (after a fallback's
+    restart its steps are no whole fractions of the base step), where steps far below the
+    minimum fail (round-off, as a 10⁻⁹-base dynamic step did in study 8e): clipped to the
+    sliver, the step failed, its cut-back fell below the minimum and the slide stopped.
+    It now steps over the grid point, lands on the next one and slides on."""
+    base = stepper.base_step(stepper.cfg.loading.steps_per_pass)
+    m = stepper.cfg.dynamics.min_step * base
+    tried = scripted(monkeypatch, lambda U: 1.01 * base, shortest=m)
+    stepper.U = 2 * base - 0.3 * m
+    stepper.slide(4 * base - stepper.U, stepper.cfg.loading.steps_per_pass)
+    assert stepper.U == pytest.approx(4 * base, abs=1e-12)
+    assert [ok for _, ok in tried] == [True, True]
+    assert tried[0][0] == pytest.approx(base + 0.3 * m) and tried[1][0] == pytest.approx(base)
+
+
+def test_the_sliver_rule_is_what_the_slide_needed(stepper, monkeypatch):
+    """The same slide with the grid point clipped to as before (within round-off only)
+    stops: this is the failure the rule removes, not one the script cannot produce."""
+    import tribocell.solver as solver
+
+    base = stepper.base_step(stepper.cfg.loading.steps_per_pass)
+    m = stepper.cfg.dynamics.min_step * base
+    scripted(monkeypatch, lambda U: 1.01 * base, shortest=m)
+    plain = solver.step_length
+    monkeypatch.setattr(solver, "step_length", lambda U, dU, U_end, b, s, mn: plain(U, dU, U_end, b, s, 1e-9 * b))
+    stepper.U = 2 * base - 0.3 * m
+    with pytest.raises(SolverFailure, match="step cut below the minimum"):
+        stepper.slide(4 * base - stepper.U, stepper.cfg.loading.steps_per_pass)

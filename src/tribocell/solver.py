@@ -585,6 +585,32 @@ MAX_PATIENCE = 16
 RESTART_STEPS = 16
 
 
+def step_length(U: float, dU: float, U_end: float, base: float, offset: float,
+                min_step: float) -> tuple[float, bool]:
+    """Length (µm, > 0) of the next sliding step from ``U`` towards ``U_end``, and whether
+    it ends on a grid point: ``dU``, but
+    never past ``U_end`` nor past the next grid point U = j·base − ``offset`` (theory §7.4):
+    after a cut-back the steps land on the element grid again, where the transported
+    predictor is exact (the offset: the master's knots follow its particle, theory §10).
+
+    No step is shorter than ``min_step`` (the current mode's minimum) for want of room, and
+    none leaves a sliver shorter than that before the grid point or the end: a grid point
+    closer ahead is stepped over, and a step that would stop short of one (or of the end)
+    by less goes on to it. After a fallback's restart the steps are no whole fractions of
+    the base step; a dynamic step clipped to 10⁻⁹ base fails by round-off, and its cut-back
+    ended study 8e's MR 10² case (docs/verification.md §5b)."""
+    to_end = abs(U_end - U)
+    sgn = 1.0 if U_end >= U else -1.0
+    j = sgn * (U + offset) / base
+    to_grid = (np.floor(j + max(1e-9, min_step / base)) + 1.0 - j) * base
+    step = min(dU, to_end, to_grid)
+    for room in (to_grid, to_end):
+        if 0.0 < room - step < min_step:
+            step = room
+    step = min(step, to_end)
+    return step, to_grid - step < 1e-9 * base
+
+
 @dataclass
 class SlideLoop:
     """The step control of :meth:`Stepper.slide`, kept between steps (and in a checkpoint)."""
@@ -1161,13 +1187,8 @@ class Stepper:
         while sgn * (U_end - self.U) > 1e-12 * self.W:
             if checkpoint is not None:
                 checkpoint()
-            # never past the next grid point U = j·base − s: after a cut-back the steps
-            # land on the element grid again, where the transported predictor is exact
-            # (s: the offset of the master's knots, which follow its particle, theory §10;
-            # the grid puts them where they are at α = 0 relative to the slave)
-            j = sgn * (self.U + grid_offset) / base
-            to_grid = (np.floor(j + 1e-9) + 1.0 - j) * base
-            step = min(L.dU, abs(U_end - self.U), to_grid)
+            step, on_grid = step_length(self.U, L.dU, U_end, base, grid_offset,
+                                        min_dyn if self.dynamic else min_qs)
             U_prev = self.U
             # a doubled step tried unclipped is a probe (a clipped one is no test of it),
             # and so is the base step tried again on the grid; under inertia a doubling
@@ -1189,7 +1210,7 @@ class Stepper:
                 if L.streak >= L.patience and L.dU < base and self._may_grow():
                     L.dU = min(2 * L.dU, base)
                     L.streak, L.grown = 0, True
-                if not self.dynamic and L.dU < base and to_grid - step < 1e-9 * base:
+                if not self.dynamic and L.dU < base and on_grid:
                     # on the grid the transported predictor is exact in steady sliding:
                     # try the whole base step again (theory §7.4), as a probe
                     L.dU, L.streak, L.grown, L.reset = base, 0, False, True
