@@ -243,7 +243,7 @@ def test_step_length_keeps_to_the_grid_and_leaves_no_sliver():
 def test_a_grid_point_closer_than_the_minimum_step_does_not_end_the_slide(stepper, monkeypatch):
     """A dynamic slide 0.3 minimum steps short of a grid point (after a fallback's
     restart its steps are no whole fractions of the base step), where steps far below the
-    minimum fail (round-off, as a 10⁻⁹-base dynamic step did in study 8e): clipped to the
+    minimum fail (as a 10⁻⁹-base dynamic step did in study 8e): clipped to the
     sliver, the step failed, its cut-back fell below the minimum and the slide stopped.
     It now steps over the grid point, lands on the next one and slides on."""
     base = stepper.base_step(stepper.cfg.loading.steps_per_pass)

@@ -597,8 +597,8 @@ def step_length(U: float, dU: float, U_end: float, base: float, offset: float,
     none leaves a sliver shorter than that before the grid point or the end: a grid point
     closer ahead is stepped over, and a step that would stop short of one (or of the end)
     by less goes on to it. After a fallback's restart the steps are no whole fractions of
-    the base step; a dynamic step clipped to 10⁻⁹ base fails by round-off, and its cut-back
-    ended study 8e's MR 10² case (docs/verification.md §5b)."""
+    the base step; a dynamic step clipped to 10⁻⁹ base failed in every attempt, and its
+    cut-back ended study 8e's MR 10² case (docs/verification.md §5b)."""
     to_end = abs(U_end - U)
     sgn = 1.0 if U_end >= U else -1.0
     j = sgn * (U + offset) / base
