@@ -596,9 +596,12 @@ def step_length(U: float, dU: float, U_end: float, base: float, offset: float,
     No step is shorter than ``min_step`` (the current mode's minimum) for want of room, and
     none leaves a sliver shorter than that before the grid point or the end: a grid point
     closer ahead is stepped over, and a step that would stop short of one (or of the end)
-    by less goes on to it. After a fallback's restart the steps are no whole fractions of
-    the base step; a dynamic step clipped to 10⁻⁹ base failed in every attempt, and its
-    cut-back ended study 8e's MR 10² case (docs/verification.md §5b)."""
+    by less goes on to it (which puts a slide that drifted off the grid back on it). The
+    slide drifts off the grid points (by 10⁻⁹ base in 1.5 passes of study 8e), and a
+    fallback's restart starts steps that are no whole fractions of the base step; study
+    8e's MR 10² case stopped 10⁻⁹ base short of a grid point, where the dynamic step
+    clipped to that sliver failed in every attempt and its cut-back fell below the minimum
+    (docs/verification.md §5b)."""
     to_end = abs(U_end - U)
     sgn = 1.0 if U_end >= U else -1.0
     j = sgn * (U + offset) / base
