@@ -242,7 +242,7 @@ def test_step_length_keeps_to_the_grid_and_leaves_no_sliver():
 
 def test_a_grid_point_closer_than_the_minimum_step_does_not_end_the_slide(stepper, monkeypatch):
     """A dynamic slide 0.3 minimum steps short of a grid point (after a fallback's
-    restart its steps are no whole fractions of the base step), where steps far below the
+    restart its steps are no whole fractions of the base step), where steps below the
     minimum fail (as a 10⁻⁹-base dynamic step did in study 8e): clipped to the
     sliver, the step failed, its cut-back fell below the minimum and the slide stopped.
     It now steps over the grid point, lands on the next one and slides on."""
@@ -257,8 +257,8 @@ def test_a_grid_point_closer_than_the_minimum_step_does_not_end_the_slide(steppe
 
 
 def test_the_sliver_rule_is_what_the_slide_needed(stepper, monkeypatch):
-    """The same slide with the grid point clipped to as before (within round-off only)
-    stops: this is the failure the rule removes, not one the script cannot produce."""
+    """The same slide with the grid point clipped to as before (on the grid only within
+    10⁻⁹ base) stops: this is the failure the rule removes, not one the script cannot produce."""
     import tribocell.solver as solver
 
     base = stepper.base_step(stepper.cfg.loading.steps_per_pass)

@@ -588,10 +588,10 @@ RESTART_STEPS = 16
 def step_length(U: float, dU: float, U_end: float, base: float, offset: float,
                 min_step: float) -> tuple[float, bool]:
     """Length (µm, > 0) of the next sliding step from ``U`` towards ``U_end``, and whether
-    it ends on a grid point: ``dU``, but
-    never past ``U_end`` nor past the next grid point U = j·base − ``offset`` (theory §7.4):
-    after a cut-back the steps land on the element grid again, where the transported
-    predictor is exact (the offset: the master's knots follow its particle, theory §10).
+    it ends on a grid point: ``dU``, but never past ``U_end`` nor past the next grid point
+    U = j·base − ``offset`` (theory §7.4). After a cut-back the steps land on the element
+    grid again, where the transported predictor is exact (the offset: the master's knots
+    follow its particle, theory §10).
 
     No step is shorter than ``min_step`` (the current mode's minimum) for want of room, and
     none leaves a sliver shorter than that before the grid point or the end: a grid point
