@@ -59,3 +59,39 @@ def test_the_steps_that_passed_are_the_runs_sliding_steps():
 def test_a_time_limit_stops_the_run_as_ctrl_c_does():
     r, log = attempts.run(cell(GENTLE).resolve(), seconds=0.0)
     assert r.status.startswith("interrupted after 0 s (--seconds)") and log == []
+
+
+def test_targets_are_grouped_with_their_lengths_and_costliest_first():
+    log = [dict(phase="ramp", U=0.0, length=0.0, base=None, ok=True, seconds=9.0),
+           # the last of these from a slide that drifted 2e-13 µm off the grid: the same target
+           *[dict(phase="slide", U=2.0 + d, length=L, base=1.0, ok=False, seconds=3.0)
+             for L, d in ((1.0, 0.0), (0.5, 0.0), (0.25, 2e-13))],
+           dict(phase="slide", U=1.5, length=0.5, base=1.0, ok=True, seconds=1.0),
+           dict(phase="slide", U=1.75, length=0.25, base=1.0, ok=True, seconds=2.0)]
+    lines = attempts.target_table(log)
+    rows = [line.split() for line in lines[1:]]
+    # the wall: three attempts at ever shorter lengths, never passed, 9 of the 12 s
+    assert rows[0] == ["2.000000000", "3", "no", "9.0", "75%", "1.00e+00", "2.50e-01"]
+    assert [r[0] for r in rows] == ["2.000000000", "1.750000000", "1.500000000"]
+    assert [r[2] for r in rows[1:]] == ["yes", "yes"]
+    assert len(attempts.target_table(log, top=1)) == 2
+
+
+def test_each_uzawa_augmentation_is_recorded_with_the_change_that_decides_it():
+    """The change recorded for each augmentation is the one the augmentation loop tests
+    (eq. 7.2): in an attempt that converged, above aug_tol at every augmentation but the
+    last, at most aug_tol at the last; one record per augmentation."""
+    cfg = cell(GENTLE, **HARD).resolve()
+    r, log = attempts.run(cfg, augmentations=True)
+    assert r.converged
+    tol = cfg.solver.aug_tol
+    uzawa = [a for a in log if a["solver"] == "uzawa"]
+    converged = [a for a in uzawa if a["ok"]]
+    assert converged and all(len(a["augs"]) == a["augmentations"] for a in uzawa)
+    for a in converged:
+        changes = [x["change"] for x in a["augs"]]
+        assert changes[-1] <= tol and all(c > tol for c in changes[:-1])
+    assert any(len(a["augs"]) > 1 for a in converged)
+    x = converged[-1]["augs"][-1]
+    assert x["which"] in ("lambda", "t") and x["limit"] >= 0.0
+    assert all("augs" not in a for a in log if a["solver"] != "uzawa")
