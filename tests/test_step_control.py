@@ -269,3 +269,44 @@ def test_the_sliver_rule_is_what_the_slide_needed(stepper, monkeypatch):
     stepper.U = 2 * base - 0.3 * m
     with pytest.raises(SolverFailure, match="step cut below the minimum"):
         stepper.slide(4 * base - stepper.U, stepper.cfg.loading.steps_per_pass)
+
+
+def test_a_dynamic_step_to_a_target_that_failed_is_retried_as_a_probe(stepper, monkeypatch):
+    """Under inertia a step that failed in every attempt is cut in half, and after the
+    half that passes the next step aims at the same target again: that retry gets the
+    leading attempt only (a probe), and only while the slide has not reached it; a
+    nearer failure moves the target (theory §7.4). In a crawl of the homogeneous μ 0.5
+    corner 46 % of the time went to one target retried at six lengths (verification §5b)."""
+    base = stepper.base_step(stepper.cfg.loading.steps_per_pass)
+    probes = []
+    record = scripted(monkeypatch, lambda U: 0.5 * base, probes)
+    stepper.slide(2 * base, stepper.cfg.loading.steps_per_pass)
+    assert stepper.U == pytest.approx(2 * base)
+    assert in_bases(record, probes, base) == [
+        (1.0, False, False), (0.5, True, False), (0.5, True, True),  # to 1 base, retried
+        (1.0, False, False), (0.5, True, False), (0.5, True, True)]  # a new target: 2 base
+    assert stepper.loop.wall is None
+    probes.clear()
+    record = scripted(monkeypatch, lambda U: 0.25 * base, probes)
+    stepper.slide(base, stepper.cfg.loading.steps_per_pass)
+    tried = in_bases(record, probes, base)
+    # 1 base fails, then 0.5: the nearer target is the one retried
+    assert tried[:4] == [(1.0, False, False), (0.5, False, False), (0.25, True, False), (0.25, True, True)]
+    # the retried target (0.5 base) is reached: the doubled step to 1 base is tried in
+    # full again, and its own retry is a probe
+    assert tried[4:7] == [(0.5, False, False), (0.25, True, False), (0.25, True, True)]
+
+
+def test_a_quasi_static_slide_keeps_its_retries_in_full(monkeypatch):
+    """Quasi-statically the rule of the dynamic retries does not act: after a cut-back
+    the half step to the failed target tries every predictor (what passes there is the
+    grid reset's concern)."""
+    cfg = cell(GENTLE).resolve()
+    st = Stepper(Model(cfg, top="rigid"), cfg)
+    base = st.base_step(cfg.loading.steps_per_pass)
+    probes = []
+    record = scripted(monkeypatch, lambda U: 0.25 * base, probes)
+    st.slide(base, cfg.loading.steps_per_pass)
+    tried = in_bases(record, probes, base)
+    assert not st.dynamic and st.loop.wall is None
+    assert tried[:4] == [(1.0, False, False), (0.5, False, False), (0.25, True, False), (0.25, True, False)]

@@ -628,6 +628,9 @@ class SlideLoop:
     reset: bool = False  # dU was reset to the base step on the grid and not tried since
     release_at: float | None = None  # U beyond which a fallback returns to quasi-static
     recent: list = field(default_factory=list)  # U of the last converged steps, to detect a crawl
+    #: U of the nearest target ahead that a dynamic step failed to reach in every attempt,
+    #: until the slide gets there: a step to it again is retried as a probe (theory §7.4)
+    wall: float | None = None
 
 
 class Stepper:
@@ -1197,10 +1200,16 @@ class Stepper:
             # and so is the base step tried again on the grid; under inertia a doubling
             # tries every predictor (theory §7.4)
             probe = (L.grown or L.reset) and step >= L.dU * (1 - 1e-9) and not self.dynamic
+            target = self.U + sgn * step
+            # a dynamic step to a target that failed in every attempt from farther back
+            # gets its leading attempt and the polish of its stall only (theory §7.4)
+            retry = self.dynamic and L.wall is not None and abs(target - L.wall) <= 1e-9 * base
             L.reset = False
-            out = self.advance(self.U + sgn * step, self.p, True, probe=probe)
+            out = self.advance(target, self.p, True, probe=probe or retry)
             crawl = False
             if out.converged:
+                if L.wall is not None and sgn * (self.U - L.wall) >= -1e-9 * base:
+                    L.wall = None
                 if progress is not None:
                     progress(abs(self.U - U_prev) / self.W)
                 if step >= 0.5 * base:  # a healthy step: the projection jumps so far are passed
@@ -1221,7 +1230,7 @@ class Stepper:
                     self.set_dynamic(None)
                     L.release_at = None
                     L.recent.clear()
-                    L.patience, L.grown = 2, False
+                    L.patience, L.grown, L.wall = 2, False, None
                 if not self._may_grow():
                     # a step kept short by its local error (dynamics.error_tol) resolves
                     # the motion; it is no sign of a crawl
@@ -1236,6 +1245,8 @@ class Stepper:
                     continue
                 L.dU = 0.0
             else:
+                if self.dynamic and (L.wall is None or sgn * (target - L.wall) < 0):
+                    L.wall = target
                 if L.grown:  # the doubled step failed: wait longer before the next doubling
                     L.patience = min(2 * L.patience, MAX_PATIENCE)
                 L.streak, L.grown = 0, False
@@ -1269,7 +1280,7 @@ class Stepper:
                     self._fall_back(L, sgn, min_qs)
                 else:
                     L.dU = RESTART_STEPS * min_qs if self.dynamic else base
-                    L.patience, L.grown = 2, False
+                    L.patience, L.grown, L.wall = 2, False, None
                 if progress is not None:
                     progress(0.0)
                 continue
@@ -1292,7 +1303,7 @@ class Stepper:
             self.fallbacks += 1
         L.release_at = self.U + sgn * dyn.fallback_hold * self.W
         L.dU = RESTART_STEPS * min_qs
-        L.patience, L.grown = 2, False
+        L.patience, L.grown, L.wall = 2, False, None
 
     def _switch_guard(self) -> bool:
         """Switch the piercing guard on as the last resort before a sliding run stops
