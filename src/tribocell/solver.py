@@ -632,6 +632,11 @@ class SlideLoop:
     #: until the slide gets there: a step to it again is retried as a probe (theory §7.4)
     wall: float | None = None
 
+    def restart_growth(self):
+        """Forget how the step grew and where it failed (a fallback, its release, the
+        guard's restart): patience back to 2, no doubling pending, no wall."""
+        self.patience, self.grown, self.wall = 2, False, None
+
 
 class Stepper:
     """Drives a :class:`Model` through approach, pressure ramp and sliding.
@@ -1201,8 +1206,9 @@ class Stepper:
             # tries every predictor (theory §7.4)
             probe = (L.grown or L.reset) and step >= L.dU * (1 - 1e-9) and not self.dynamic
             target = self.U + sgn * step
-            # a dynamic step to a target that failed in every attempt from farther back
-            # gets its leading attempt and the polish of its stall only (theory §7.4)
+            # a dynamic step to a target that failed in every attempt from farther back gets
+            # the leading solver from the leading predictor (and the polish where Uzawa
+            # stalls) only (theory §7.4)
             retry = self.dynamic and L.wall is not None and abs(target - L.wall) <= 1e-9 * base
             L.reset = False
             out = self.advance(target, self.p, True, probe=probe or retry)
@@ -1230,7 +1236,7 @@ class Stepper:
                     self.set_dynamic(None)
                     L.release_at = None
                     L.recent.clear()
-                    L.patience, L.grown, L.wall = 2, False, None
+                    L.restart_growth()
                 if not self._may_grow():
                     # a step kept short by its local error (dynamics.error_tol) resolves
                     # the motion; it is no sign of a crawl
@@ -1280,7 +1286,7 @@ class Stepper:
                     self._fall_back(L, sgn, min_qs)
                 else:
                     L.dU = RESTART_STEPS * min_qs if self.dynamic else base
-                    L.patience, L.grown, L.wall = 2, False, None
+                    L.restart_growth()
                 if progress is not None:
                     progress(0.0)
                 continue
@@ -1303,7 +1309,7 @@ class Stepper:
             self.fallbacks += 1
         L.release_at = self.U + sgn * dyn.fallback_hold * self.W
         L.dU = RESTART_STEPS * min_qs
-        L.patience, L.grown, L.wall = 2, False, None
+        L.restart_growth()
 
     def _switch_guard(self) -> bool:
         """Switch the piercing guard on as the last resort before a sliding run stops
