@@ -36,7 +36,7 @@ import numpy as np
 from tribocell.checkpoint import load_checkpoint
 from tribocell.config import load_config
 from tribocell.simulate import simulate
-from tribocell.solver import Newton, Stepper
+from tribocell.solver import Newton, Stepper, multiplier_changes
 
 
 def steps_of(log: list[dict]) -> list[dict]:
@@ -114,8 +114,7 @@ def augmentation_record(ev, lam_bar, t_bar, p_ref: float, W: float, mu: float) -
     multiplier, active, stick, weighted gap g in µm, λ and t after the solve and the
     friction limit μλκ) where the larger of the two is."""
     c = ev.contact
-    dl = np.abs(c.lam - lam_bar) / p_ref
-    dt = np.abs(c.t - t_bar) / (p_ref * W)
+    dl, dt = multiplier_changes(c, lam_bar, t_bar, p_ref, W)
     i, j = int(np.argmax(dl)), int(np.argmax(dt))
     node, which = (i, "lambda") if dl[i] >= dt[j] else (j, "t")
     return dict(change=float(max(dl[i], dt[j])), node=node, which=which, active=bool(c.active[node]),

@@ -392,6 +392,13 @@ STALL_AFTER, STALL_WINDOW = 9, 3
 POLISH_EARLY = 3
 
 
+def multiplier_changes(contact, lam_bar, t_bar, p_ref: float, W: float):
+    """Per node, the change of the normal and of the tangential multiplier over one
+    augmentation, relative as eq. 7.2 measures it (by p̄ and by p̄·W): the pair of arrays
+    whose largest entry decides whether the augmentations have converged."""
+    return np.abs(contact.lam - lam_bar) / p_ref, np.abs(contact.t - t_bar) / (p_ref * W)
+
+
 def solve_step(newton: Newton, q0, U, p, cs, aug_tol, max_aug, p_ref, v_fixed=False,
                foresee_stall=False) -> StepOutcome:
     """Augmented Lagrangian step: Newton with fixed multipliers, then update them (Uzawa).
@@ -415,9 +422,8 @@ def solve_step(newton: Newton, q0, U, p, cs, aug_tol, max_aug, p_ref, v_fixed=Fa
             return StepOutcome(q, nr.ev, total, False, nr.reason, hist)
         q = nr.q
         c = nr.ev.contact
-        d_lam = np.max(np.abs(c.lam - cs.lam_bar)) / p_ref
-        d_t = np.max(np.abs(c.t - cs.t_bar)) / (p_ref * W)
-        d = max(d_lam, d_t)
+        dl, dt = multiplier_changes(c, cs.lam_bar, cs.t_bar, p_ref, W)
+        d = max(np.max(dl), np.max(dt))
         converged = d <= aug_tol
         if converged and not nr.consistent:  # ends on held states (theory §7.2): counted
             newton.timings["n_unconfirmed_steps"] = newton.timings.get("n_unconfirmed_steps", 0) + 1
