@@ -1,0 +1,100 @@
+"""Is a fallback-regularized signal converged in its dynamic steps? (issue #4)
+
+Where the quasi-static solver cannot pass, the fallback slides on with inertia
+(theory §7.8). Its steps are chosen by Newton's convergence alone unless
+``dynamics.error_tol`` bounds their local error (eq. 7.6d). This script runs one case at
+a ladder of those tolerances, and once at half the fallback's density (SPEC §2: the
+density must not matter), and prints per variant the steps, the regularized steps, the
+wall time, AFC and P2P, and their change against the first variant. With ``--workdir``
+each variant's files (result.nc, summary.json, mfc.png) are kept in a folder of its own,
+so the MFC signals can be laid over each other.
+
+Default case: the gentle frictionless near-void corner of the hard-regime box
+(benchmarks/hard_regimes.py, μ 0, MR 1e-4, p̄ 2 MPa, G_s 100 MPa on the 10 µm cell,
+master [8, 16], slave [3, 6], 8 steps per pass, 3 passes), whose P2P moved by 20 %
+between two step controls (docs/verification.md §5b, session 36).
+
+    python benchmarks/fallback_steps.py                              # about an hour here
+    python benchmarks/fallback_steps.py --tols none 1e-2 --no-half-density --passes 1.5
+    python benchmarks/fallback_steps.py --case interface.mu=0.5 --case master.particle.mr=100 \\
+        --case slave.shear_modulus=0.5 --workdir runs/fallback_steps
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+from pathlib import Path
+
+from tribocell.config import load_config
+from tribocell.signal import summarize
+from tribocell.simulate import simulate
+
+ROOT = Path(__file__).resolve().parent.parent
+
+#: the gentle box of benchmarks/hard_regimes.py --corners (docs/verification.md §5b)
+GENTLE = ["master.particle.mr=8", "master.particle.shift=2.5", "master.particle.vf=0.25",
+          "master.elements=[8,16]", "slave.elements=[3,6]", "loading.steps_per_pass=8"]
+#: its frictionless near-void corner
+CORNER = ["interface.mu=0.0", "master.particle.mr=0.0001", "loading.pressure=2.0", "slave.shear_modulus=100.0"]
+
+
+def _tol(text: str) -> float | None:
+    return None if text.lower() == "none" else float(text)
+
+
+def variants(tols, half_density: bool, density: float):
+    """(label, overrides) of each run: one per tolerance, then the first at half density."""
+    out = [(f"error_tol {t:g}" if t is not None else "error_tol off", {"dynamics.error_tol": t}) for t in tols]
+    if half_density:
+        out.append((f"density {density / 2:g}", {"dynamics.error_tol": tols[0],
+                                                  "dynamics.fallback_density": density / 2}))
+    return out
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--base", default=str(ROOT / "examples" / "cell_10um.toml"),
+                    help="base config file (default: examples/cell_10um.toml with the gentle box's mesh)")
+    ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="applied to every variant")
+    ap.add_argument("--case", action="append", metavar="KEY=VALUE",
+                    help="the case's own settings (default: the frictionless near-void corner)")
+    ap.add_argument("--passes", type=float, default=3.0)
+    ap.add_argument("--tols", nargs="+", type=_tol, default=[None, 1e-2, 1e-3],
+                    help="dynamics.error_tol of each variant ('none': off); the first is the reference")
+    ap.add_argument("--no-half-density", dest="half_density", action="store_false",
+                    help="leave out the run at half the fallback density")
+    ap.add_argument("--workdir", type=Path, help="keep each variant's result files in a folder of its own here")
+    args = ap.parse_args(argv)
+    case = CORNER if args.case is None else args.case
+    base = load_config(args.base, [*GENTLE, *case, f"loading.passes={args.passes}", *args.set])
+    runs = variants(args.tols, args.half_density, base.dynamics.fallback_density)
+    for _, over in runs:  # every variant is valid before the first one starts
+        base.with_overrides(over)
+    print(f"case: {' '.join(case)}; {args.passes:g} passes")
+    print(f"{'variant':<18} {'completed':>9} {'steps':>6} {'regularized':>11} {'wall s':>8} {'AFC':>10} "
+          f"{'P2P':>10} {'dAFC':>10} {'dP2P':>10}  status")
+    ref = None
+    for label, over in runs:
+        cfg = base.with_overrides(over)
+        t0 = time.perf_counter()
+        r = simulate(cfg)
+        wall = time.perf_counter() - t0
+        if args.workdir is not None:
+            from tribocell.store import write_result
+
+            write_result(r, args.workdir / label.replace(" ", "_"))
+        s = summarize(r)
+        afc, p2p = s["afc"], s["p2p"]
+        if ref is None:
+            ref = (afc, p2p)
+        d = (f"{afc - ref[0]:10.2e} {p2p - ref[1]:10.2e}" if None not in (afc, p2p, *ref)
+             else f"{'-':>10} {'-':>10}")
+        num = (lambda x: f"{x:10.6f}" if x is not None else f"{'-':>10}")  # noqa: E731
+        print(f"{label:<18} {'yes' if r.converged else 'no':>9} {r.n_steps:>6d} "
+              f"{int(r.steps['regularized'].sum()):>11d} {wall:8.1f} {num(afc)} {num(p2p)} {d}  {r.status}",
+              flush=True)
+
+
+if __name__ == "__main__":
+    main()
