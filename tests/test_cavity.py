@@ -65,3 +65,47 @@ def test_only_particles_softer_than_the_matrix_are_followed():
     soft = Model(cell(GENTLE, **{"master.particle.mr": 0.25, "master.particle.vf": 0.25,
                                  "master.particle.shift": 2.5}).resolve(), top="rigid")
     assert soft.outlines is not None and soft.outline_state(np.zeros(soft.n), 0.0)[0].area_ratio == pytest.approx(1.0)
+
+
+def _pressed_void(pressure, mr=1e-4):
+    """The gentle cell's unilateral near-void (MR 1e-4, as the hard-regime box's corner,
+    docs/verification.md §5b), frictionless on a stiff slave, pressed to ``pressure``
+    and slid a hundredth of a pass."""
+    return cell(GENTLE, **{"master.texture.rms": 0.0, "master.particle.mr": mr, "master.particle.vf": 0.25,
+                           "master.particle.shift": 2.5, "interface.mu": 0.0, "slave.shear_modulus": 100.0,
+                           "loading.pressure": pressure, "loading.ramp_steps": 8, "loading.passes": 0.01})
+
+
+def test_a_cavity_closed_below_one_element_is_reported_with_the_run(tmp_path, capsys, monkeypatch):
+    """At p̄ = 2 MPa (3.2 G_m) the near-void's walls come closer than the master's
+    smallest element: summary.json says so with the outline's figures, study records
+    carry it, and `tribocell run` warns that the fold is the path's (no wall contact).
+    At 0.2 MPa the same cavity stays open (walls farther apart than an element): no
+    warning; a stiff particle has no cavity to report."""
+    import json
+
+    from tribocell.cli import main
+    from tribocell.simulate import simulate
+    from tribocell.store import summary_dict
+    from tribocell.study import DONE_FILE, read_case
+
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "void.toml").write_text(_pressed_void(2.0).to_toml())
+    assert main(["run", "void.toml", "--quiet", "--out", "closed"]) == 0
+    out = capsys.readouterr().out
+    s = json.loads((tmp_path / "closed" / "summary.json").read_text())
+    h_min = min(10.0 / 16, 6.0 / 8)  # the master's [8, 16] elements on 10 × 6 µm
+    assert s["converged"] and s["cavity_closed"] is True
+    assert 0 < s["cavity_gap"] < h_min and 0 < s["cavity_area_ratio"] < 0.5
+    assert "the cavity of particle 0 has as good as closed" in out
+    assert f"encloses {s['cavity_area_ratio']:.3g} of its area" in out
+    assert f"its walls are {s['cavity_gap']:.3g} µm apart" in out and f"({h_min:.3g} µm)" in out
+    assert "solver.cavity_barrier" in out
+    (tmp_path / "closed" / DONE_FILE).touch()  # as a sweep marks a finished case
+    assert read_case(tmp_path / "closed")["cavity_closed"] is True
+
+    open_ = summary_dict(simulate(_pressed_void(0.2)))
+    assert open_["converged"] and open_["cavity_closed"] is False
+    assert h_min < open_["cavity_gap"] and s["cavity_area_ratio"] < open_["cavity_area_ratio"] < 1
+    stiff = summary_dict(simulate(_pressed_void(2.0, mr=8.0)))
+    assert stiff["cavity_closed"] is None and stiff["cavity_gap"] is None

@@ -89,3 +89,30 @@ class Outlines:
             out.append(Outline(i, float(area / ref), float(d.min()), (float(X[k, 0] % self.W), float(X[k, 1])),
                                2 * self.r[j]))
         return out
+
+
+def closed_cavity(outlines, h_min: float) -> Outline | None:
+    """Of the outlines ``outlines`` (:meth:`Outlines.state`), the one whose walls have come
+    closest, if they are closer than ``h_min`` (µm, the master's smallest element), else
+    None. Such a cavity has as good as closed: the mesh no longer resolves what lies
+    between its walls, and the model has no contact between them, so where the cavity
+    folds is left to the path, and the signal with it (docs/verification.md §5b: one
+    such cell gave P2P 0.097 and 0.121 at two fallback densities)."""
+    if not outlines:
+        return None
+    o = min(outlines, key=lambda o: o.gap)
+    return o if o.gap < h_min else None
+
+
+def closed_cavity_warning(outlines, h_min: float) -> str | None:
+    """What a user is told of a :func:`closed_cavity` at the end of a run, or None."""
+    o = closed_cavity(outlines, h_min)
+    if o is None:
+        return None
+    return (f"the cavity of particle {o.index} has as good as closed: its outline encloses {o.area_ratio:.3g} "
+            f"of its area, and its walls are {o.gap:.3g} µm apart near ({o.where[0]:.3g}, {o.where[1]:.3g}) µm, "
+            f"less than the master's smallest element ({h_min:.3g} µm). The model has no contact between "
+            f"those walls, so where the cavity folds, and with it the signal, may depend on the path (one "
+            f"such cell gave P2P 0.097 and 0.121 at two fallback densities, docs/verification.md §5b); a "
+            f"volumetric barrier (solver.cavity_barrier = 30 with solver.gradient_regularization = 0.01, "
+            f"theory §10.2–10.3) gives the closing cavity a response of its own")

@@ -73,6 +73,11 @@ def _run(args: argparse.Namespace) -> int:
               f"outlasts the start of the steady window and AFC and P2P are not those of steady "
               f"sliding: go on with more passes and a later window, e.g. `tribocell run --resume {out} "
               f"--set loading.passes={passes + 2:g} --set loading.steady_from={passes - 1:g}`")
+    if s["cavity_closed"]:
+        from .cavity import closed_cavity_warning
+
+        d = result.diagnostics
+        print(f"warning           {closed_cavity_warning(d['outlines'], d['h_min'])}")
     print(f"output            {out}")
     return 0 if result.converged else 2
 
@@ -250,6 +255,7 @@ def _sweep(args: argparse.Namespace) -> int:
     with xr.open_dataset(report.study_nc, engine="h5netcdf") as ds:
         unconverged = int((ds["finished"] & ~ds["converged"]).sum())
         drifting = int((ds["finished"] & ds["drifting"]).sum())
+        closed = int((ds["finished"] & ds["cavity_closed"]).sum()) if "cavity_closed" in ds else 0
     print(f"cases             {report.n_cases} distinct: {len(report.done)} done now, "
           f"{len(report.skipped)} skipped (finished before), {len(report.failed)} failed, "
           f"{len(report.not_run)} not run")
@@ -259,6 +265,10 @@ def _sweep(args: argparse.Namespace) -> int:
         print(f"still drifting    {drifting} case(s) whose last two passes differ (afc_drift, p2p_drift in "
               f"study.nc): their transient outlasts the start of the steady window; run more passes "
               f"with a later loading.steady_from")
+    if closed:
+        print(f"cavity closed     {closed} case(s) whose soft particle's cavity walls came closer than one "
+              f"master element (cavity_closed in study.nc): the model has no contact between them, so "
+              f"their signal may depend on the path (tribocell run prints why)")
     for key, reason in list(report.failed.items())[:5]:
         print(f"failed            {key}: {reason}")
     if report.interrupted:

@@ -147,7 +147,11 @@ def simulate(config: Config | None = None, progress: bool = False, threads: int 
                   wall_seconds=wall0 + time.perf_counter() - t0, timings=timings, snapshots=snapshots,
                   diagnostics={"last_residuals": stepper.residuals, "stability": stepper.stability,
                                "compression": stepper.compression,
-                               "relaxations": stepper.relaxations})
+                               "relaxations": stepper.relaxations,
+                               # how far each soft particle's cavity has closed in the last
+                               # converged state (theory §10.4), against the master's h_min
+                               "outlines": stepper.model.outline_state(stepper.q, stepper.U),
+                               "h_min": stepper.model.contact.h_min})
 
 
 class _RampBar:

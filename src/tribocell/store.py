@@ -26,7 +26,8 @@ SUMMARY_FILE = "summary.json"
 PLOT_FILE = "mfc.png"
 SUMMARY_KEYS = ("afc", "p2p", "converged", "n_steps", "newton_iterations", "wall_seconds", "status",
                 "regularized_steps", "relaxed_steps", "projection_jump_steps", "guarded_steps",
-                "p2p_samples", "afc_drift", "p2p_drift", "drifting")
+                "p2p_samples", "afc_drift", "p2p_drift", "drifting", "cavity_area_ratio", "cavity_gap",
+                "cavity_closed")
 
 
 def result_to_dataset(result: Result) -> xr.Dataset:
@@ -135,7 +136,24 @@ def summary_dict(result: Result) -> dict:
         "afc_drift": _finite_or_none(s["afc_drift"]),
         "p2p_drift": _finite_or_none(s["p2p_drift"]),
         "drifting": s["drifting"],
+        # the soft particle whose cavity walls came closest in the last state (theory
+        # §10.4): the area its outline encloses against the reference, the walls' gap in
+        # µm, and whether that gap is below the master's smallest element (cavity.closed_cavity):
+        # a cavity as good as closed, whose fold the model leaves to the path; None without
+        # soft particles
+        **_cavity_fields(result),
     }
+
+
+def _cavity_fields(result: Result) -> dict:
+    from .cavity import closed_cavity
+
+    outlines = result.diagnostics.get("outlines") or []
+    if not outlines:
+        return {"cavity_area_ratio": None, "cavity_gap": None, "cavity_closed": None}
+    o = min(outlines, key=lambda o: o.gap)
+    return {"cavity_area_ratio": o.area_ratio, "cavity_gap": o.gap,
+            "cavity_closed": closed_cavity(outlines, result.diagnostics["h_min"]) is not None}
 
 
 def _finite_or_none(x: float) -> float | None:

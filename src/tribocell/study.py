@@ -572,7 +572,7 @@ def _coordinate(values: list[Any]) -> np.ndarray:
 def read_case(case_dir: Path) -> dict:
     """The per-case record that goes into ``study.nc``."""
     rec = {"status": "not run", "afc": math.nan, "p2p": math.nan, "n_steps": 0, "regularized_steps": 0,
-           "afc_drift": math.nan, "p2p_drift": math.nan, "drifting": False,
+           "afc_drift": math.nan, "p2p_drift": math.nan, "drifting": False, "cavity_closed": False,
            "wall_seconds": math.nan, "converged": False, "finished": False, "signals": None}
     if is_finished(case_dir):
         from .store import SUMMARY_FILE, read_result
@@ -585,7 +585,7 @@ def read_case(case_dir: Path) -> dict:
                    signals={n: ds[n].values for n in ("t_over_T", "mfc", "sliding", "steady")},
                    regularized_steps=int(ds["regularized"].values.sum()) if "regularized" in ds else 0,
                    afc_drift=nan(s.get("afc_drift")), p2p_drift=nan(s.get("p2p_drift")),
-                   drifting=bool(s.get("drifting", False)))
+                   drifting=bool(s.get("drifting", False)), cavity_closed=bool(s.get("cavity_closed")))
     elif (case_dir / FAILED_FILE).is_file():
         reason = json.loads((case_dir / FAILED_FILE).read_text()).get("reason", "?")
         rec["status"] = f"failed: {reason}"
@@ -652,6 +652,9 @@ def combine(study: Study, out_dir: str | Path):
                       {"long_name": "P2P-MFC of the last whole pass minus the one before", "units": "1"}),
         "drifting": (dims, per_case("drifting", bool),
                      {"long_name": "the signal still drifts between its last two passes"}),
+        "cavity_closed": (dims, per_case("cavity_closed", bool),
+                          {"long_name": "a soft particle's cavity walls closer than the master's smallest "
+                                        "element in the last state (summary.json cavity_gap)"}),
         "wall_seconds": (dims, per_case("wall_seconds", float), {"units": "s"}),
         "case_dir": (dims, np.array([c.key for c in study.cases], dtype=str).reshape(shape)),
         "t_over_T": (sdims, signals["t_over_T"].reshape(*shape, n_step), {"units": "1", "long_name": "t/T"}),
