@@ -9,7 +9,9 @@ the semi-smooth Newton solved (``solver.contact_solver = "auto"``, the default, 
 how many had closest points of active contact nodes jump across the slave (``jumps``,
 theory §5.12), how many had the piercing guard on (``guarded``: all with
 ``solver.piercing_guard``, or those after it was switched on as the last resort,
-theory §5.11), the wall time, AFC/P2P and, for a run that stopped, its verdict (theory §7.10: collapse,
+theory §5.11), how far a soft particle's cavity has closed (``cavity``: its walls' gap in µm
+in the last state, "closed" below the master's smallest element: the fold is the path's,
+theory §10.4), the wall time, AFC/P2P and, for a run that stopped, its verdict (theory §7.10: collapse,
 a state near inversion; else for a sliding failure the stability of its last state:
 snap, stick-slip snap or numerical failure).
 
@@ -41,6 +43,7 @@ from pathlib import Path
 
 from _timelimit import time_limit  # benchmarks/ is on the path when a script runs
 
+from tribocell.cavity import closed_cavity
 from tribocell.config import ConfigError, load_config
 from tribocell.signal import summarize
 from tribocell.simulate import simulate
@@ -92,13 +95,22 @@ def _verdict(r) -> str:
 
 def _header(w: int) -> str:
     return (f"{'case':<{w}} {'completed':>9} {'regularized':>11} {'relaxed':>7} {'semi-smooth':>11} {'jumps':>6} "
-            f"{'guarded':>7} {'wall s':>8} {'AFC':>9} {'P2P':>9} {'failure':>10}  status")
+            f"{'guarded':>7} {'cavity':>8} {'wall s':>8} {'AFC':>9} {'P2P':>9} {'failure':>10}  status")
 
 
 def _bare_row(label: str, w: int, outcome: str, why: str) -> str:
     """A row with no figures: a case that is invalid or has not finished."""
-    return (f"{label:<{w}} {outcome:>9} {'':>11} {'':>7} {'':>11} {'':>6} {'':>7} {'':>8} {'':>9} {'':>9} "
+    return (f"{label:<{w}} {outcome:>9} {'':>11} {'':>7} {'':>11} {'':>6} {'':>7} {'':>8} {'':>8} {'':>9} {'':>9} "
             f"{'':>10}  {why}")
+
+
+def _cavity(gap: float | None, closed: bool | None) -> str:
+    """The ``cavity`` column: the walls' gap (µm) of the most closed soft particle,
+    "closed" below the master's smallest element (cavity.closed_cavity), "-" without
+    soft particles."""
+    if gap is None:
+        return "-"
+    return "closed" if closed else f"{gap:.3g}"
 
 
 def _file_verdict(summary: dict) -> str:
@@ -158,7 +170,7 @@ def print_table(sweep_dir: Path) -> None:
         num = lambda x: f"{x:9.5f}" if x is not None else f"{'-':>9}"  # noqa: E731
         print(f"{label:<{w}} {'yes' if s['converged'] else 'no':>9} {s['regularized_steps']:>11d} "
               f"{s['relaxed_steps']:>7d} {n_ssn:>11d} {s['projection_jump_steps']:>6d} {s['guarded_steps']:>7d} "
-              f"{s['wall_seconds']:8.1f} {num(s['afc'])} {num(s['p2p'])} {_file_verdict(s):>10}  {s['status']}")
+              f"{_cavity(s.get('cavity_gap'), s.get('cavity_closed')):>8} {s['wall_seconds']:8.1f} {num(s['afc'])} {num(s['p2p'])} {_file_verdict(s):>10}  {s['status']}")
     print(f"\n{done}/{total} completed")
 
 
@@ -225,8 +237,11 @@ def main(argv=None):
         n_guard = int(r.steps["guarded"].sum())
         row = (label, r.converged, n_reg, time.perf_counter() - t0, s["afc"], s["p2p"], r.status, n_rel, n_ssn)
         rows.append(row)
+        outlines = r.diagnostics.get("outlines") or []
+        gap = min((o.gap for o in outlines), default=None)
+        closed = closed_cavity(outlines, r.diagnostics.get("h_min", 0.0)) is not None
         print(f"{label:<{w}} {'yes' if r.converged else 'no':>9} {n_reg:>11d} {n_rel:>7d} {n_ssn:>11d} {n_jump:>6d} "
-              f"{n_guard:>7d} {row[3]:8.1f} {s['afc']:9.5f} {s['p2p']:9.5f} {_verdict(r):>10}  {r.status}", flush=True)
+              f"{n_guard:>7d} {_cavity(gap, closed):>8} {row[3]:8.1f} {s['afc']:9.5f} {s['p2p']:9.5f} {_verdict(r):>10}  {r.status}", flush=True)
     done = sum(r[1] for r in rows)
     print(f"\n{done}/{len(rows)} completed, {sum(r[2] for r in rows)} regularized, "
           f"{sum(r[7] for r in rows)} relaxed and {sum(r[8] for r in rows)} semi-smooth steps in all")

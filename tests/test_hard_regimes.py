@@ -63,3 +63,9 @@ def test_the_table_of_a_sweep_reads_its_cases(tmp_path, capsys):
     first = json.loads((tmp_path / "run" / study.cases[0].key / "summary.json").read_text())
     assert rows["mu = 0.1"].split()[3] == "yes" and f"{first['afc']:9.5f}".strip() in rows["mu = 0.1"]
     assert "unfinished:" in rows["mu = 0.3"] and "steps to U = " in rows["mu = 0.3"]
+
+
+def test_the_cavity_column_says_closed_below_one_element():
+    c = hard_regimes._cavity
+    assert c(None, None) == "-"  # no soft particle
+    assert c(0.37, True) == "closed" and c(1.59, False) == "1.59"
