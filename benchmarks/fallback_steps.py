@@ -5,7 +5,9 @@ Where the quasi-static solver cannot pass, the fallback slides on with inertia
 ``dynamics.error_tol`` bounds their local error (eq. 7.6d). This script runs one case at
 a ladder of those tolerances, and once at half the fallback's density (SPEC §2: the
 density must not matter), and prints per variant the steps, the regularized steps, the
-wall time, AFC and P2P, and their change against the first variant. With ``--workdir``
+wall time, AFC and P2P, their change against the first variant, and whether the signal
+still drifts between its last two passes (then more passes are needed before the
+variants can be told apart; theory §8). With ``--workdir``
 each variant's files (result.nc, summary.json, mfc.png) are kept in a folder of its own,
 so the MFC signals can be laid over each other.
 
@@ -92,7 +94,9 @@ def main(argv=None):
              else f"{'-':>10} {'-':>10}")
         num = (lambda x: f"{x:10.6f}" if x is not None else f"{'-':>10}")  # noqa: E731
         print(f"{label:<18} {'yes' if r.converged else 'no':>9} {r.n_steps:>6d} "
-              f"{int(r.steps['regularized'].sum()):>11d} {wall:8.1f} {num(afc)} {num(p2p)} {d}  {r.status}",
+              f"{int(r.steps['regularized'].sum()):>11d} {wall:8.1f} {num(afc)} {num(p2p)} {d}  {r.status}"
+              + (f" (still drifting: {s['afc_drift']:+.2g} in AFC, {s['p2p_drift']:+.2g} in P2P a pass)"
+                 if s["drifting"] else ""),
               flush=True)
 
 
