@@ -1,25 +1,25 @@
 """Is a fallback-regularized signal converged in its dynamic steps? (issue #4)
 
 Where the quasi-static solver cannot pass, the fallback slides on with inertia
-(theory §7.8). Its steps are chosen by Newton's convergence alone unless
-``dynamics.error_tol`` bounds their local error (eq. 7.6d). This script runs one case at
-a ladder of those tolerances, and once at half the fallback's density (SPEC §2: the
-density must not matter), and prints per variant the steps, the regularized steps, the
-wall time, AFC and P2P, their change against the first variant, and whether the signal
-still drifts between its last two passes (then more passes are needed before the
-variants can be told apart; theory §8). With ``--workdir``
-each variant's files (result.nc, summary.json, mfc.png) are kept in a folder of its own,
-so the MFC signals can be laid over each other.
+(theory §7.8). Its steps are cut back where their local error (eq. 7.6d) exceeds
+``dynamics.error_tol`` (10⁻³ by default; 0: off, the steps chosen by Newton's
+convergence alone). This script runs one case at a ladder of those tolerances, and once
+at half the fallback's density (SPEC §2: the density must not matter), and prints per
+variant the steps, the regularized steps, the wall time, AFC and P2P, their change
+against the first variant, and whether the signal still drifts between its last two
+passes (then the variants compare a transient, not steady sliding; theory §8). With
+``--workdir`` each variant's files (result.nc, summary.json, mfc.png) are kept in a
+folder of its own, so the MFC signals can be laid over each other.
 
-Default case: the gentle frictionless near-void corner of the hard-regime box
-(benchmarks/hard_regimes.py, μ 0, MR 1e-4, p̄ 2 MPa, G_s 100 MPa on the 10 µm cell,
-master [8, 16], slave [3, 6], 8 steps per pass, 3 passes), whose P2P moved by 20 %
-between two step controls (docs/verification.md §5b, session 36).
+Default case: the gentle stick-slip corner of the hard-regime box
+(benchmarks/hard_regimes.py, μ 0.5, MR 1e2, p̄ 2 MPa, G_s 0.5 MPa on the 10 µm cell,
+master [8, 16], slave [3, 6], 8 steps per pass, 3 passes), the refinement that set the
+default tolerance (docs/verification.md §5b, session 37).
 
-    python benchmarks/fallback_steps.py                              # about an hour here
-    python benchmarks/fallback_steps.py --tols none 1e-2 --no-half-density --passes 1.5
-    python benchmarks/fallback_steps.py --case interface.mu=0.5 --case master.particle.mr=100 \\
-        --case slave.shear_modulus=0.5 --workdir runs/fallback_steps
+    python benchmarks/fallback_steps.py --no-half-density           # about 15 min here
+    python benchmarks/fallback_steps.py --tols off 1e-2 --no-half-density --passes 1.5
+    python benchmarks/fallback_steps.py --case interface.mu=0 --case master.particle.mr=1e-4 \
+        --case loading.pressure=2 --case slave.shear_modulus=100 --workdir runs/fs   # near-void
 """
 
 from __future__ import annotations
@@ -37,17 +37,17 @@ ROOT = Path(__file__).resolve().parent.parent
 #: the gentle box of benchmarks/hard_regimes.py --corners (docs/verification.md §5b)
 GENTLE = ["master.particle.mr=8", "master.particle.shift=2.5", "master.particle.vf=0.25",
           "master.elements=[8,16]", "slave.elements=[3,6]", "loading.steps_per_pass=8"]
-#: its frictionless near-void corner
-CORNER = ["interface.mu=0.0", "master.particle.mr=0.0001", "loading.pressure=2.0", "slave.shear_modulus=100.0"]
+#: its stick-slip corner μ 0.5, MR 1e2, p̄ 2 MPa, G_s 0.5 MPa
+CORNER = ["interface.mu=0.5", "master.particle.mr=100", "loading.pressure=2.0", "slave.shear_modulus=0.5"]
 
 
-def _tol(text: str) -> float | None:
-    return None if text.lower() == "none" else float(text)
+def _tol(text: str) -> float:
+    return 0.0 if text.lower() in ("none", "off") else float(text)
 
 
 def variants(tols, half_density: bool, density: float):
     """(label, overrides) of each run: one per tolerance, then the first at half density."""
-    out = [(f"error_tol {t:g}" if t is not None else "error_tol off", {"dynamics.error_tol": t}) for t in tols]
+    out = [(f"error_tol {t:g}" if t else "error_tol off", {"dynamics.error_tol": t}) for t in tols]
     if half_density:
         out.append((f"density {density / 2:g}", {"dynamics.error_tol": tols[0],
                                                   "dynamics.fallback_density": density / 2}))
@@ -60,10 +60,10 @@ def main(argv=None):
                     help="base config file (default: examples/cell_10um.toml with the gentle box's mesh)")
     ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="applied to every variant")
     ap.add_argument("--case", action="append", metavar="KEY=VALUE",
-                    help="the case's own settings (default: the frictionless near-void corner)")
+                    help="the case's own settings (default: the stick-slip corner μ 0.5, MR 1e2, p̄ 2, G_s 0.5)")
     ap.add_argument("--passes", type=float, default=3.0)
-    ap.add_argument("--tols", nargs="+", type=_tol, default=[None, 1e-2, 1e-3],
-                    help="dynamics.error_tol of each variant ('none': off); the first is the reference")
+    ap.add_argument("--tols", nargs="+", type=_tol, default=[0.0, 1e-3, 1e-4],
+                    help="dynamics.error_tol of each variant ('off' or 0: off); the first is the reference")
     ap.add_argument("--no-half-density", dest="half_density", action="store_false",
                     help="leave out the run at half the fallback density")
     ap.add_argument("--workdir", type=Path, help="keep each variant's result files in a folder of its own here")

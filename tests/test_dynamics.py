@@ -197,7 +197,7 @@ def test_error_control_holds_the_steps_to_the_tolerance_and_converges(monkeypatc
         on_grid = r.sliding & (np.abs(U / base - np.round(U / base)) < 1e-9) & (U > 0)
         return r, list(kept), f[on_grid]
 
-    free, free_errors, f_free = run()
+    free, free_errors, f_free = run(dynamics__error_tol=0.0)  # off: Newton's convergence alone
     held, held_errors, f_held = run(dynamics__error_tol=1e-3)
     _, _, f_ref = run(dynamics__error_tol=1e-4)
     assert free_errors and all(e is None for e in free_errors)  # not estimated when off

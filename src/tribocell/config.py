@@ -219,8 +219,10 @@ class Dynamics(_Model):
     #: the largest local error of a dynamic step's displacement (the Zienkiewicz–Xie
     #: estimate through the step's tangent, theory §7.8, eq. 7.6d), a fraction of the
     #: master's smallest element size: a step above it is cut back, and a step grows only
-    #: while a doubled one would stay below it; None: off (Newton's convergence alone)
-    error_tol: Annotated[float, Field(gt=0, le=1)] | None = None
+    #: while a doubled one would stay below it; 0: off (Newton's convergence alone). The
+    #: default is the step refinement of docs/verification.md §5b (session 37): off, a
+    #: stick-slip corner's AFC was 2.4 % from its step-converged value, at 1e-3 0.75 %
+    error_tol: Annotated[float, Field(ge=0, le=1)] = 1e-3
 
 
 class Solver(_Model):

@@ -684,7 +684,7 @@ class Stepper:
         self.a = np.zeros(model.n)
         self._inertia = None
         #: local error of the last converged dynamic step / the smallest element (eq. 7.6d),
-        #: None where it was not estimated (quasi-static, or dynamics.error_tol off)
+        #: None where it was not estimated (quasi-static, or dynamics.error_tol = 0: off)
         self.time_error: float | None = None
         self._damping = 0.0  # c of eq. 7.6b, 1/µs
         self.fallbacks = 0  # how often the quasi-static slide fell back to inertia
@@ -983,7 +983,7 @@ class Stepper:
         kept in ``time_error`` for the step control."""
         tol = self.cfg.dynamics.error_tol
         I = self._inertia
-        if I is None or tol is None:
+        if I is None or not tol:
             self.time_error = None
             return ""
         # the truncation error of the Newmark acceleration, e/(β dt²), is a force error
@@ -1009,7 +1009,7 @@ class Stepper:
         """May the step double: not in a dynamic step whose local error, ×8 for a doubled
         step (it is O(dt³)), would exceed ``dynamics.error_tol``."""
         tol = self.cfg.dynamics.error_tol
-        return not self.dynamic or tol is None or self.time_error is None or 8.0 * self.time_error <= tol
+        return not self.dynamic or not tol or self.time_error is None or 8.0 * self.time_error <= tol
 
     def relax(self, U, p, max_pseudo: int = 200) -> bool:
         """Pass a snap at the fixed slide ``U`` by pseudo-transient continuation (theory §7.11).
