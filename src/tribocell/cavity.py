@@ -97,7 +97,8 @@ def closed_cavity(outlines, h_min: float) -> Outline | None:
     None. Such a cavity has as good as closed: the mesh no longer resolves what lies
     between its walls, and the model has no contact between them, so where the cavity
     folds is left to the path, and the signal with it (docs/verification.md §5b: one
-    such cell gave P2P 0.097 and 0.121 at two fallback densities)."""
+    such cell, without the step error bound, gave P2P 0.097 and 0.121 at two fallback
+    densities)."""
     if not outlines:
         return None
     o = min(outlines, key=lambda o: o.gap)
@@ -113,6 +114,7 @@ def closed_cavity_warning(outlines, h_min: float) -> str | None:
             f"of its area, and its walls are {o.gap:.3g} µm apart near ({o.where[0]:.3g}, {o.where[1]:.3g}) µm, "
             f"less than the master's smallest element ({h_min:.3g} µm). The model has no contact between "
             f"those walls, so where the cavity folds, and with it the signal, may depend on the path (one "
-            f"such cell gave P2P 0.097 and 0.121 at two fallback densities, docs/verification.md §5b); a "
+            f"such cell gave P2P 0.097 and 0.121 at two fallback densities, and its cavity folded through "
+            f"itself with the dynamic steps resolved, docs/verification.md §5b); a "
             f"volumetric barrier (solver.cavity_barrier = 30 with solver.gradient_regularization = 0.01, "
             f"theory §10.2–10.3) gives the closing cavity a response of its own")
