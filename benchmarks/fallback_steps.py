@@ -9,16 +9,18 @@ variant the steps, the regularized steps, the wall time, AFC and P2P, their chan
 against the first variant, and whether the signal still drifts between its last two
 passes (then the variants compare a transient, not steady sliding; theory §8). With
 ``--workdir`` each variant's files (result.nc, summary.json, mfc.png) are kept in a
-folder of its own, so the MFC signals can be laid over each other.
+folder of its own; ``--figure`` lays the variants' MFC over each other (``--redraw``:
+from the folders of an earlier run, without running).
 
 Default case: the gentle stick-slip corner of the hard-regime box
 (benchmarks/hard_regimes.py, μ 0.5, MR 1e2, p̄ 2 MPa, G_s 0.5 MPa on the 10 µm cell,
 master [8, 16], slave [3, 6], 8 steps per pass, 3 passes), the refinement that set the
 default tolerance (docs/verification.md §5b, session 37).
 
-    python benchmarks/fallback_steps.py --no-half-density           # about 15 min here
+    python benchmarks/fallback_steps.py --no-half-density --workdir DIR \\
+        --figure docs/figures/fallback_steps.png                     # about 15 min here
     python benchmarks/fallback_steps.py --tols off 1e-2 --no-half-density --passes 1.5
-    python benchmarks/fallback_steps.py --case interface.mu=0 --case master.particle.mr=1e-4 \
+    python benchmarks/fallback_steps.py --case interface.mu=0 --case master.particle.mr=1e-4 \\
         --case loading.pressure=2 --case slave.shear_modulus=100 --workdir runs/fs   # near-void
 """
 
@@ -27,6 +29,8 @@ from __future__ import annotations
 import argparse
 import time
 from pathlib import Path
+
+import numpy as np
 
 from tribocell.config import load_config
 from tribocell.signal import summarize
@@ -67,7 +71,23 @@ def main(argv=None):
     ap.add_argument("--no-half-density", dest="half_density", action="store_false",
                     help="leave out the run at half the fallback density")
     ap.add_argument("--workdir", type=Path, help="keep each variant's result files in a folder of its own here")
+    ap.add_argument("--figure", type=Path, metavar="PNG",
+                    help="draw the variants' MFC over each other (the whole slide and its last pass)")
+    ap.add_argument("--redraw", action="store_true",
+                    help="with --workdir and --figure: draw from the variants kept there, without running")
     args = ap.parse_args(argv)
+    if args.redraw:
+        if args.workdir is None or args.figure is None:
+            ap.error("--redraw needs --workdir and --figure")
+        from tribocell.store import read_result
+
+        drawn = []
+        for label, _ in variants(args.tols, args.half_density, 1e-5 if args.half_density else 0.0):
+            d = args.workdir / label.replace(" ", "_")
+            if (d / "result.nc").is_file():
+                ds = read_result(d)
+                drawn.append((label, ds["t_over_T"].values, ds["mfc"].values, ds["sliding"].values.astype(bool)))
+        return figure(drawn, args.figure)
     case = CORNER if args.case is None else args.case
     base = load_config(args.base, [*GENTLE, *case, f"loading.passes={args.passes}", *args.set])
     runs = variants(args.tols, args.half_density, base.dynamics.fallback_density)
@@ -76,7 +96,7 @@ def main(argv=None):
     print(f"case: {' '.join(case)}; {args.passes:g} passes")
     print(f"{'variant':<18} {'completed':>9} {'steps':>6} {'regularized':>11} {'wall s':>8} {'AFC':>10} "
           f"{'P2P':>10} {'dAFC':>10} {'dP2P':>10}  status")
-    ref = None
+    ref, drawn = None, []
     for label, over in runs:
         cfg = base.with_overrides(over)
         t0 = time.perf_counter()
@@ -86,6 +106,7 @@ def main(argv=None):
             from tribocell.store import write_result
 
             write_result(r, args.workdir / label.replace(" ", "_"))
+        drawn.append((label, r["t_over_T"], r["mfc"], r.sliding))
         s = summarize(r)
         afc, p2p = s["afc"], s["p2p"]
         if ref is None:
@@ -98,6 +119,39 @@ def main(argv=None):
               + (f" (still drifting: {s['afc_drift']:+.2g} in AFC, {s['p2p_drift']:+.2g} in P2P a pass)"
                  if s["drifting"] else ""),
               flush=True)
+    if args.figure is not None:
+        figure(drawn, args.figure)
+
+
+def figure(drawn, out: Path) -> None:
+    """MFC against t/T of each variant (label, t/T, MFC, sliding mask): the whole slide,
+    and its last pass enlarged, where the variants part."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(2, 1, figsize=(8, 6.5))
+    end = max(float(t[s].max()) for _, t, _, s in drawn if s.any())
+    for label, t, mfc, s in drawn:
+        for ax in axes:
+            ax.plot(t[s], mfc[s], lw=1.0, label=label)
+    lo = max(end - 1.0, 0.0)
+    axes[1].set_xlim(lo, end)
+    last = np.concatenate([mfc[s & (t >= lo)] for _, t, mfc, s in drawn])
+    if last.size:
+        pad = 0.05 * (last.max() - last.min() or 1.0)
+        axes[1].set_ylim(last.min() - pad, last.max() + pad)
+    for ax, title in zip(axes, ("the whole slide", "the last pass")):
+        ax.set_xlabel("normalized time t/T (passes)")
+        ax.set_ylabel("MFC (-)")
+        ax.set_title(title, fontsize=10)
+        ax.grid(alpha=0.3)
+    axes[0].legend(fontsize=8)
+    fig.tight_layout()
+    out.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(out, dpi=110)
+    print(f"wrote {out}")
 
 
 if __name__ == "__main__":

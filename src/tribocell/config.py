@@ -220,8 +220,9 @@ class Dynamics(_Model):
     #: estimate through the step's tangent, theory §7.8, eq. 7.6d), a fraction of the
     #: master's smallest element size: a step above it is cut back, and a step grows only
     #: while a doubled one would stay below it; 0: off (Newton's convergence alone). The
-    #: default is the step refinement of docs/verification.md §5b (session 37): off, a
-    #: stick-slip corner's AFC was 2.4 % from its step-converged value, at 1e-3 0.75 %
+    #: default is from the step refinement of docs/verification.md §5b (session 37): off,
+    #: a stick-slip corner's AFC over a pass was 2.4 % from its step limit, at 1e-3 0.75 %
+    #: (where the snaps after the first fall is not converged at 1e-3)
     error_tol: Annotated[float, Field(ge=0, le=1)] = 1e-3
 
 
