@@ -170,7 +170,8 @@ def print_table(sweep_dir: Path) -> None:
         num = lambda x: f"{x:9.5f}" if x is not None else f"{'-':>9}"  # noqa: E731
         print(f"{label:<{w}} {'yes' if s['converged'] else 'no':>9} {s['regularized_steps']:>11d} "
               f"{s['relaxed_steps']:>7d} {n_ssn:>11d} {s['projection_jump_steps']:>6d} {s['guarded_steps']:>7d} "
-              f"{_cavity(s.get('cavity_gap'), s.get('cavity_closed')):>8} {s['wall_seconds']:8.1f} {num(s['afc'])} {num(s['p2p'])} {_file_verdict(s):>10}  {s['status']}")
+              f"{_cavity(s.get('cavity_gap'), s.get('cavity_closed')):>8} {s['wall_seconds']:8.1f} "
+              f"{num(s['afc'])} {num(s['p2p'])} {_file_verdict(s):>10}  {s['status']}")
     print(f"\n{done}/{total} completed")
 
 
@@ -241,7 +242,8 @@ def main(argv=None):
         gap = min((o.gap for o in outlines), default=None)
         closed = closed_cavity(outlines, r.diagnostics.get("h_min", 0.0)) is not None
         print(f"{label:<{w}} {'yes' if r.converged else 'no':>9} {n_reg:>11d} {n_rel:>7d} {n_ssn:>11d} {n_jump:>6d} "
-              f"{n_guard:>7d} {_cavity(gap, closed):>8} {row[3]:8.1f} {s['afc']:9.5f} {s['p2p']:9.5f} {_verdict(r):>10}  {r.status}", flush=True)
+              f"{n_guard:>7d} {_cavity(gap, closed):>8} {row[3]:8.1f} {s['afc']:9.5f} {s['p2p']:9.5f} "
+              f"{_verdict(r):>10}  {r.status}", flush=True)
     done = sum(r[1] for r in rows)
     print(f"\n{done}/{len(rows)} completed, {sum(r[2] for r in rows)} regularized, "
           f"{sum(r[7] for r in rows)} relaxed and {sum(r[8] for r in rows)} semi-smooth steps in all")
