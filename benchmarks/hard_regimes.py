@@ -43,11 +43,11 @@ from pathlib import Path
 
 from _timelimit import time_limit  # benchmarks/ is on the path when a script runs
 
-from tribocell.cavity import closed_cavity
 from tribocell.config import ConfigError, load_config
 from tribocell.signal import summarize
 from tribocell.simulate import simulate
 from tribocell.solver import NEAR_INVERSION
+from tribocell.store import cavity_fields
 
 #: (label, overrides) — each one end of one range of the box
 CASES = [
@@ -238,11 +238,9 @@ def main(argv=None):
         n_guard = int(r.steps["guarded"].sum())
         row = (label, r.converged, n_reg, time.perf_counter() - t0, s["afc"], s["p2p"], r.status, n_rel, n_ssn)
         rows.append(row)
-        outlines = r.diagnostics.get("outlines") or []
-        gap = min((o.gap for o in outlines), default=None)
-        closed = closed_cavity(outlines, r.diagnostics.get("h_min", 0.0)) is not None
+        cav = cavity_fields(r)  # as summary.json has it, which the --table rows read
         print(f"{label:<{w}} {'yes' if r.converged else 'no':>9} {n_reg:>11d} {n_rel:>7d} {n_ssn:>11d} {n_jump:>6d} "
-              f"{n_guard:>7d} {_cavity(gap, closed):>8} {row[3]:8.1f} {s['afc']:9.5f} {s['p2p']:9.5f} "
+              f"{n_guard:>7d} {_cavity(cav['cavity_gap'], cav['cavity_closed']):>8} {row[3]:8.1f} {s['afc']:9.5f} {s['p2p']:9.5f} "
               f"{_verdict(r):>10}  {r.status}", flush=True)
     done = sum(r[1] for r in rows)
     print(f"\n{done}/{len(rows)} completed, {sum(r[2] for r in rows)} regularized, "

@@ -91,6 +91,12 @@ class Outlines:
         return out
 
 
+def most_closed(outlines) -> Outline | None:
+    """Of the outlines ``outlines`` (:meth:`Outlines.state`), the one whose walls have come
+    closest; None without soft particles."""
+    return min(outlines, key=lambda o: o.gap) if outlines else None
+
+
 def closed_cavity(outlines, h_min: float) -> Outline | None:
     """Of the outlines ``outlines`` (:meth:`Outlines.state`), the one whose walls have come
     closest, if they are closer than ``h_min`` (µm, the master's smallest element), else
@@ -99,10 +105,8 @@ def closed_cavity(outlines, h_min: float) -> Outline | None:
     folds is left to the path, and the signal with it (docs/verification.md §5b: one
     such cell, without the step error bound, gave P2P 0.097 and 0.121 at two fallback
     densities)."""
-    if not outlines:
-        return None
-    o = min(outlines, key=lambda o: o.gap)
-    return o if o.gap < h_min else None
+    o = most_closed(outlines)
+    return o if o is not None and o.gap < h_min else None
 
 
 def closed_cavity_warning(outlines, h_min: float) -> str | None:

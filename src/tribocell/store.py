@@ -141,19 +141,20 @@ def summary_dict(result: Result) -> dict:
         # µm, and whether that gap is below the master's smallest element (cavity.closed_cavity):
         # a cavity as good as closed, whose fold the model leaves to the path; None without
         # soft particles
-        **_cavity_fields(result),
+        **cavity_fields(result),
     }
 
 
-def _cavity_fields(result: Result) -> dict:
-    from .cavity import closed_cavity
+def cavity_fields(result: Result) -> dict:
+    """summary.json's ``cavity_area_ratio``, ``cavity_gap`` (µm) and ``cavity_closed`` of
+    the most closed soft particle in the run's last state (all None without one)."""
+    from .cavity import most_closed
 
-    outlines = result.diagnostics.get("outlines") or []
-    if not outlines:
+    o = most_closed(result.diagnostics.get("outlines"))
+    if o is None:
         return {"cavity_area_ratio": None, "cavity_gap": None, "cavity_closed": None}
-    o = min(outlines, key=lambda o: o.gap)
     return {"cavity_area_ratio": o.area_ratio, "cavity_gap": o.gap,
-            "cavity_closed": closed_cavity(outlines, result.diagnostics["h_min"]) is not None}
+            "cavity_closed": o.gap < result.diagnostics["h_min"]}
 
 
 def _finite_or_none(x: float) -> float | None:
