@@ -58,6 +58,11 @@ def variants(tols, half_density: bool, density: float):
     return out
 
 
+def _folder(workdir: Path, label: str) -> Path:
+    """Where ``--workdir`` keeps a variant's files."""
+    return workdir / label.replace(" ", "_")
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--base", default=str(ROOT / "examples" / "cell_10um.toml"),
@@ -76,21 +81,20 @@ def main(argv=None):
     ap.add_argument("--redraw", action="store_true",
                     help="with --workdir and --figure: draw from the variants kept there, without running")
     args = ap.parse_args(argv)
-    if args.redraw:
-        if args.workdir is None or args.figure is None:
-            ap.error("--redraw needs --workdir and --figure")
-        from tribocell.store import read_result
-
-        drawn = []
-        for label, _ in variants(args.tols, args.half_density, 1e-5 if args.half_density else 0.0):
-            d = args.workdir / label.replace(" ", "_")
-            if (d / "result.nc").is_file():
-                ds = read_result(d)
-                drawn.append((label, ds["t_over_T"].values, ds["mfc"].values, ds["sliding"].values.astype(bool)))
-        return figure(drawn, args.figure)
+    if args.redraw and (args.workdir is None or args.figure is None):
+        ap.error("--redraw needs --workdir and --figure")
     case = CORNER if args.case is None else args.case
     base = load_config(args.base, [*GENTLE, *case, f"loading.passes={args.passes}", *args.set])
     runs = variants(args.tols, args.half_density, base.dynamics.fallback_density)
+    if args.redraw:
+        from tribocell.store import read_result
+
+        drawn = []
+        for label, _ in runs:
+            if (_folder(args.workdir, label) / "result.nc").is_file():
+                ds = read_result(_folder(args.workdir, label))
+                drawn.append((label, ds["t_over_T"].values, ds["mfc"].values, ds["sliding"].values.astype(bool)))
+        return figure(drawn, args.figure)
     for _, over in runs:  # every variant is valid before the first one starts
         base.with_overrides(over)
     print(f"case: {' '.join(case)}; {args.passes:g} passes")
@@ -105,7 +109,7 @@ def main(argv=None):
         if args.workdir is not None:
             from tribocell.store import write_result
 
-            write_result(r, args.workdir / label.replace(" ", "_"))
+            write_result(r, _folder(args.workdir, label))
         drawn.append((label, r["t_over_T"], r["mfc"], r.sliding))
         s = summarize(r)
         afc, p2p = s["afc"], s["p2p"]
