@@ -18,6 +18,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+import scipy.sparse as sp
 
 #: points on each outline
 N_POINTS = 256
@@ -123,3 +124,107 @@ def closed_cavity_warning(outlines, h_min: float) -> str | None:
             f"volumetric barrier (solver.linear_void = 0.001, solver.cavity_barrier = 30; theory §10.3, §10.5) "
             f"gives the closing cavity a response of its own: on that frictionless cell it kept the walls "
             f"0.86 µm apart and completed three passes; with μ 0.5 the walls still passed through each other")
+
+
+#: points on each outline of the cavity contact (theory §10.6): the reference spacing
+#: 2πr/N stays well below the clearance δ, so the walls' point sums are smooth integrals
+N_CONTACT_POINTS = 512
+
+
+class CavityContact:
+    """Frictionless contact between the walls of soft particles' cavities (theory §10.6).
+
+    The outline points x_k of :class:`Outlines` (N_CONTACT_POINTS per particle) are
+    linear in the master's control-point displacements. Two points k, l of one outline
+    whose deformed outward normals face each other (n_k · n_l < 0) and that lie at least
+    ``min_turn`` of a turn apart on the reference circle form a pair; a pair closer than
+    the clearance δ is pushed apart by
+
+        Ψ_c = Σ_pairs ½ ε w ⟨δ − |x_k − x_l|⟩²,   w = s² / δ,
+
+    s = 2πr/N the reference spacing, so that Ψ_c is the double integral ½ ∫∫ ε ⟨δ − d⟩²
+    ds dt / δ over the two walls. The term is exactly zero while the walls stay δ apart,
+    so a cavity that does not close is unchanged, bit for bit.
+    """
+
+    def __init__(self, circles, mesh, indices, dof0: int, eps: float, delta: float,
+                 n_points: int = N_CONTACT_POINTS, min_turn: float = 1.0 / 32):
+        self.outlines = Outlines(circles, mesh, indices, n_points)
+        self.eps, self.delta = float(eps), float(delta)
+        self.n_points = n_points
+        k = np.arange(n_points)
+        sep = np.abs((k[:, None] - k[None, :] + n_points // 2) % n_points - n_points // 2)
+        self._apart = np.triu(sep >= max(1, int(round(min_turn * n_points))), 1)  # k < l
+        #: the master's control points that some outline point depends on, sorted
+        self.cps = np.unique(np.concatenate([cp.ravel() for cp in self.outlines.cp]))
+        #: full dofs of those control points: (x, y) of each, in the order of ``cps``
+        self.dofs = (dof0 + 2 * self.cps[:, None] + np.arange(2)).ravel()
+        self._local = [np.searchsorted(self.cps, cp) for cp in self.outlines.cp]  # (N, n_loc)
+        self._s = [2 * np.pi * r / n_points for r in self.outlines.r]
+        self._maps = [None] * len(self.outlines.indices)
+        self.n_active = 0  # pairs in contact at the last evaluation
+        self.closest = np.inf  # µm, their smallest distance
+
+    def pairs(self, j: int, x: np.ndarray):
+        """(k, l) of the pairs of outline ``j`` at deformed points ``x`` (N, 2) closer than δ."""
+        t = np.roll(x, -1, axis=0) - np.roll(x, 1, axis=0)
+        n = np.stack([t[:, 1], -t[:, 0]], axis=1)  # outward: the reference circle runs anticlockwise
+        d2 = np.sum((x[:, None, :] - x[None, :, :]) ** 2, axis=-1)
+        near = self._apart & (d2 < self.delta**2) & (n @ n.T < 0.0)
+        return np.nonzero(near)
+
+    def evaluate(self, u_cp: np.ndarray, want_matrix: bool = True):
+        """(f, K, energy) of Ψ_c at the master's control-point displacements ``u_cp``
+        (n_cp, 2): f (len(dofs),) on :attr:`dofs`, K dense (len(dofs),)² or None.
+
+        The pairs' forces and Hessian blocks act on the points' coordinates; the map to
+        the control points, x = X + B u, is linear, so f = Bᵀ f_x and K = Bᵀ K_x B."""
+        n_d = len(self.dofs)
+        f = np.zeros(n_d)
+        K = np.zeros((n_d, n_d)) if want_matrix else None
+        energy, self.n_active, self.closest = 0.0, 0, np.inf
+        N = self.n_points
+        for j in range(len(self.outlines.indices)):
+            x = self.outlines.points(j, u_cp)
+            k, l = self.pairs(j, x)
+            if k.size == 0:
+                continue
+            r = x[k] - x[l]
+            d = np.sqrt(np.sum(r * r, axis=1))
+            g = self.delta - d
+            ew = self.eps * self._s[j] ** 2 / self.delta
+            energy += 0.5 * ew * float(np.sum(g * g))
+            self.n_active += int(k.size)
+            self.closest = min(self.closest, float(d.min()))
+            nv = r / d[:, None]
+            fr = -ew * g[:, None] * nv  # ∂Ψ/∂r, r = x_k − x_l: on x_k, and its negative on x_l
+            fx = np.zeros((N, 2))
+            np.add.at(fx, k, fr)
+            np.add.at(fx, l, -fr)
+            B = self._map(j)
+            f += B.T @ fx.ravel()
+            if want_matrix:
+                nn = nv[:, :, None] * nv[:, None, :]
+                H = ew * (nn - (g / d)[:, None, None] * (np.eye(2) - nn))  # ∂²Ψ/∂r² (P, 2, 2)
+                a = np.arange(2)
+                rows, cols, vals = [], [], []
+                for p_, q_, sign in ((k, k, 1.0), (l, l, 1.0), (k, l, -1.0), (l, k, -1.0)):
+                    rows.append((2 * p_[:, None, None] + a[None, :, None]).repeat(2, 2).ravel())
+                    cols.append((2 * q_[:, None, None] + a[None, None, :]).repeat(2, 1).ravel())
+                    vals.append(sign * H.ravel())
+                Kx = sp.csr_matrix((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))),
+                                   shape=(2 * N, 2 * N))
+                K += (B.T @ Kx @ B).toarray()
+        return f, K, energy
+
+    def _map(self, j: int):
+        """The sparse map B (2N, len(dofs)) of outline ``j``: x − X = B u on :attr:`dofs`."""
+        if self._maps[j] is None:
+            N, W, loc = self.n_points, self.outlines.w[j], self._local[j]
+            n_loc = W.shape[1]
+            rows = (2 * np.arange(N)[:, None, None] + np.arange(2)[None, None, :]).repeat(n_loc, 1)
+            cols = 2 * loc[:, :, None] + np.arange(2)[None, None, :]
+            vals = np.broadcast_to(W[:, :, None], rows.shape)
+            self._maps[j] = sp.csr_matrix((vals.ravel(), (rows.ravel(), cols.ravel())),
+                                          shape=(2 * N, len(self.dofs)))
+        return self._maps[j]

@@ -285,6 +285,12 @@ class Solver(_Model):
     #: (a fictitious material that cannot invert), the matrix's share of each point
     #: stays hyperelastic; 0 (default): off, every particle is hyperelastic
     linear_void: Annotated[float, Field(ge=0, le=0.01)] = 0.0
+    #: δ/h of the cavity contact (theory §10.6), h the master's smallest element: a
+    #: frictionless penalty ½ ε_N w ⟨δ − d⟩² between points of a soft particle's outline
+    #: on facing walls closer than δ, so that a closing cavity's walls meet instead of
+    #: passing through each other (with solver.linear_void, whose points may invert);
+    #: zero, and the run unchanged, while the walls stay δ apart; 0 (default): off
+    cavity_contact: Annotated[float, Field(ge=0, lt=1)] = 0.0
     #: contact of the slave's surface with itself (theory §5.10): a penalty ½ ε_N g² where
     #: a point of the slave's surface lies inside another part of it, so that the flanks
     #: of a valley that folds shut under the pressure meet instead of passing through

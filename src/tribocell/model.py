@@ -135,6 +135,15 @@ class Model:
                                cfg.solver.contact_points, cfg.interface.mu, self.eps_n, self.eps_t,
                                cfg.solver.slip_smoothing, cfg.solver.penalty_gap, cfg.solver.projection,
                                cfg.solver.piercing_guard, cfg.solver.contact_reach)
+        #: contact between the walls of soft particles' cavities (theory §10.6), or None
+        self.cavity_contact = None
+        if cfg.solver.cavity_contact > 0 and self.outlines is not None:
+            from .cavity import CavityContact
+            from .phase import particle_circles
+
+            self.cavity_contact = CavityContact(particle_circles(cfg, mmap), master_mesh, self.outlines.indices,
+                                                self.master.dof0, self.eps_n,
+                                                cfg.solver.cavity_contact * self.contact.h_min)
         self.self_contact = None  # theory §5.10
         if cfg.solver.self_contact:
             self.self_contact = SelfContact(self.contact, cfg.solver.contact_points, self.eps_n)
@@ -214,6 +223,11 @@ class Model:
         r, c = np.meshgrid(ceq, ceq, indexing="ij")
         ok = (r >= 0) & (c >= 0)
         keys.append((r * n + c)[ok])
+        if self.cavity_contact is not None:  # any two of its outline's points may meet
+            weq = self.eq[self.cavity_contact.dofs]
+            r, c = np.meshgrid(weq, weq, indexing="ij")
+            ok = (r >= 0) & (c >= 0)
+            keys.append((r * n + c)[ok])
         keys.append(np.arange(n) * n + np.arange(n))  # keep the diagonal
         ukeys = np.unique(np.concatenate(keys))
         rows, cols = ukeys // n, ukeys % n
@@ -235,6 +249,10 @@ class Model:
         self._contact_slots = slots(rr, cc)
         self._contact_ok = self._contact_slots >= 0
         self._contact_slots_ok = self._contact_slots[self._contact_ok]
+        if self.cavity_contact is not None:
+            weq = self.eq[self.cavity_contact.dofs]
+            ws = slots(weq[:, None], weq[None, :])
+            self._cavity_slots = (ws >= 0, ws[ws >= 0])
         self.diag_slots = slots(np.arange(n), np.arange(n))
         # CSR entries of V's row and column (zeroed under displacement control of V)
         self.v_slots = np.flatnonzero((rows == self.v_dof) | (cols == self.v_dof)) \
@@ -407,6 +425,15 @@ class Model:
                 data += reg
         if self._barrier is not None:
             energy += self._barrier_term(u, f, data)
+        if self.cavity_contact is not None:
+            m = self.master
+            fc, Kc, ec = self.cavity_contact.evaluate(u[m.dof0 : m.dof0 + m.n_dofs].reshape(-1, 2), want_matrix)
+            if ec > 0:
+                f[self.cavity_contact.dofs] += fc
+                energy += ec
+                if want_matrix:
+                    ok, s = self._cavity_slots
+                    data += np.bincount(s, weights=Kc[ok], minlength=self.nnz)
         self._bulk_last = (u.copy(), f, data, energy, jmin)
         return f, data, energy, jmin
 
