@@ -19,6 +19,7 @@ from dataclasses import dataclass
 
 import numpy as np
 import scipy.sparse as sp
+from scipy.spatial import cKDTree
 
 #: points on each outline
 N_POINTS = 256
@@ -144,7 +145,7 @@ class CavityContact:
 
     s = 2πr/N the reference spacing, so that Ψ_c is the double integral ½ ∫∫ ε ⟨δ − d⟩²
     ds dt / δ over the two walls. The term is exactly zero while the walls stay δ apart,
-    so a cavity that does not close is unchanged, bit for bit.
+    so a cavity that does not close has the same equations.
     """
 
     def __init__(self, circles, mesh, indices, dof0: int, eps: float, delta: float,
@@ -166,12 +167,17 @@ class CavityContact:
         self.closest = np.inf  # µm, their smallest distance
 
     def pairs(self, j: int, x: np.ndarray):
-        """(k, l) of the pairs of outline ``j`` at deformed points ``x`` (N, 2) closer than δ."""
+        """(k, l), k < l, of the pairs of outline ``j`` at deformed points ``x`` (N, 2)
+        closer than δ."""
+        kl = cKDTree(x).query_pairs(self.delta, output_type="ndarray")
+        if kl.size == 0:
+            return kl[:, 0], kl[:, 1]
+        k, l = kl.min(axis=1), kl.max(axis=1)
         t = np.roll(x, -1, axis=0) - np.roll(x, 1, axis=0)
         n = np.stack([t[:, 1], -t[:, 0]], axis=1)  # outward: the reference circle runs anticlockwise
-        d2 = np.sum((x[:, None, :] - x[None, :, :]) ** 2, axis=-1)
-        near = self._apart & (d2 < self.delta**2) & (n @ n.T < 0.0)
-        return np.nonzero(near)
+        keep = self._apart[k, l] & (np.sum(n[k] * n[l], axis=1) < 0.0)
+        order = np.lexsort((l[keep], k[keep]))
+        return k[keep][order], l[keep][order]
 
     def evaluate(self, u_cp: np.ndarray, want_matrix: bool = True):
         """(f, K, energy) of Ψ_c at the master's control-point displacements ``u_cp``

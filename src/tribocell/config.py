@@ -289,7 +289,7 @@ class Solver(_Model):
     #: frictionless penalty ½ ε_N w ⟨δ − d⟩² between points of a soft particle's outline
     #: on facing walls closer than δ, so that a closing cavity's walls meet instead of
     #: passing through each other (with solver.linear_void, whose points may invert);
-    #: zero, and the run unchanged, while the walls stay δ apart; 0 (default): off
+    #: zero, and the equations unchanged, while the walls stay δ apart; 0 (default): off
     cavity_contact: Annotated[float, Field(ge=0, lt=1)] = 0.0
     #: contact of the slave's surface with itself (theory §5.10): a penalty ½ ε_N g² where
     #: a point of the slave's surface lies inside another part of it, so that the flanks
