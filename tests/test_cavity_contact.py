@@ -35,6 +35,13 @@ def test_walls_apart_give_no_contact_and_a_squeezed_cavity_has_consistent_forces
     def ev(v, want):
         return cc.evaluate(v.reshape(-1, 2), want)
 
+    # pairs about the tips, whose normals turn to face, are weighted in part (theory eq. 10.13)
+    x = cc.outlines.points(0, u)
+    k, ll = cc.pairs(0, x)
+    t = np.roll(x, -1, axis=0) - np.roll(x, 1, axis=0)
+    t /= np.linalg.norm(t, axis=1)[:, None]
+    c = np.sum(t[k] * t[ll], axis=1)
+    assert np.count_nonzero((c > -0.5) & (c < 0)) >= 4 and np.count_nonzero(c <= -0.5) > 100
     f, K, e = assert_fd_consistent(ev, u.ravel(), local, seed=4, h=1e-7)
     assert e > 0 and cc.n_active > 100 and cc.closest < cc.delta
     np.testing.assert_allclose(K, K.T, rtol=0, atol=1e-12 * np.abs(K).max())  # an energy's Hessian

@@ -111,11 +111,18 @@ def closed_cavity(outlines, h_min: float) -> Outline | None:
     return o if o is not None and o.gap < h_min else None
 
 
-def closed_cavity_warning(outlines, h_min: float) -> str | None:
-    """What a user is told of a :func:`closed_cavity` at the end of a run, or None."""
+def closed_cavity_warning(outlines, h_min: float, contact: float = 0.0) -> str | None:
+    """What a user is told of a :func:`closed_cavity` at the end of a run, or None;
+    ``contact`` is the clearance δ (µm) of the cavity contact (theory §10.6), 0 without it."""
     o = closed_cavity(outlines, h_min)
     if o is None:
         return None
+    if contact > 0:
+        return (f"the cavity of particle {o.index} has closed: its outline encloses {o.area_ratio:.3g} of its "
+                f"area, and its walls are {o.gap:.3g} µm apart near ({o.where[0]:.3g}, {o.where[1]:.3g}) µm, "
+                f"less than the master's smallest element ({h_min:.3g} µm). The cavity contact "
+                f"(solver.cavity_contact, theory §10.6) holds them about {contact:.3g} µm apart and lets them "
+                f"slide on each other without friction")
     return (f"the cavity of particle {o.index} has as good as closed: its outline encloses {o.area_ratio:.3g} "
             f"of its area, and its walls are {o.gap:.3g} µm apart near ({o.where[0]:.3g}, {o.where[1]:.3g}) µm, "
             f"less than the master's smallest element ({h_min:.3g} µm). The model has no contact between "
@@ -137,8 +144,9 @@ class CavityContact:
 
     The outline points x_k of :class:`Outlines` (N_CONTACT_POINTS per particle) are
     linear in the master's control-point displacements. Two points k, l of one outline
-    whose deformed outward normals face each other (n_k · n_l < 0) and that lie at least
-    ``min_turn`` of a turn apart on the reference circle form a pair; a pair closer than
+    that face each other across the cavity (opposed deformed outward normals, n_k · n_l
+    < 0, each on the inner side of the other) and lie at least ``min_turn`` of a turn
+    apart on the reference circle form a pair; a pair closer than
     the clearance δ is pushed apart by
 
         Ψ_c = Σ_pairs ½ ε w ⟨δ − |x_k − x_l|⟩²,   w = s² / δ,
@@ -167,15 +175,20 @@ class CavityContact:
         self.closest = np.inf  # µm, their smallest distance
 
     def pairs(self, j: int, x: np.ndarray):
-        """(k, l), k < l, of the pairs of outline ``j`` at deformed points ``x`` (N, 2)
-        closer than δ."""
+        """(k, l), k < l, of the candidate pairs of outline ``j`` at deformed points ``x``
+        (N, 2): closer than δ, facing each other across the cavity (each on the inner side
+        of the other, their normals more than a quarter turn apart)."""
         kl = cKDTree(x).query_pairs(self.delta, output_type="ndarray")
         if kl.size == 0:
             return kl[:, 0], kl[:, 1]
         k, l = kl.min(axis=1), kl.max(axis=1)
         t = np.roll(x, -1, axis=0) - np.roll(x, 1, axis=0)
         n = np.stack([t[:, 1], -t[:, 0]], axis=1)  # outward: the reference circle runs anticlockwise
-        keep = self._apart[k, l] & (np.sum(n[k] * n[l], axis=1) < 0.0)
+        r = x[l] - x[k]
+        # where a wall creases into the cavity, the points either side of the crease
+        # face each other through the matrix, which the bulk keeps apart
+        keep = (self._apart[k, l] & (np.sum(n[k] * n[l], axis=1) < 0.0)
+                & (np.sum(r * n[k], axis=1) < 0.0) & (np.sum(r * n[l], axis=1) > 0.0))
         order = np.lexsort((l[keep], k[keep]))
         return k[keep][order], l[keep][order]
 
@@ -183,8 +196,10 @@ class CavityContact:
         """(f, K, energy) of Ψ_c at the master's control-point displacements ``u_cp``
         (n_cp, 2): f (len(dofs),) on :attr:`dofs`, K dense (len(dofs),)² or None.
 
-        The pairs' forces and Hessian blocks act on the points' coordinates; the map to
-        the control points, x = X + B u, is linear, so f = Bᵀ f_x and K = Bᵀ K_x B."""
+        A pair's energy ½ ε w φ(c) g² depends on r = x_k − x_l and on the tangents
+        a = x_{k+1} − x_{k−1}, b = x_{l+1} − x_{l−1} (through c = â·b̂ = n_k·n_l), all
+        linear in the points; the forces and Hessian blocks on the points are mapped to
+        the control points by x = X + B u, f = Bᵀ f_x and K = Bᵀ K_x B."""
         n_d = len(self.dofs)
         f = np.zeros(n_d)
         K = np.zeros((n_d, n_d)) if want_matrix else None
@@ -195,31 +210,65 @@ class CavityContact:
             k, l = self.pairs(j, x)
             if k.size == 0:
                 continue
-            r = x[k] - x[l]
+            # the six points a pair's energy depends on: k, l, k+1, k−1, l+1, l−1
+            pts = np.stack([k, l, (k + 1) % N, (k - 1) % N, (l + 1) % N, (l - 1) % N], axis=1)
+            r, a, b = x[k] - x[l], x[pts[:, 2]] - x[pts[:, 3]], x[pts[:, 4]] - x[pts[:, 5]]
             d = np.sqrt(np.sum(r * r, axis=1))
+            la, lb = np.sqrt(np.sum(a * a, axis=1)), np.sqrt(np.sum(b * b, axis=1))
+            nv, ah, bh = r / d[:, None], a / la[:, None], b / lb[:, None]
+            c = np.sum(ah * bh, axis=1)
+            phi, dphi, ddphi = _facing_weight(c)
             g = self.delta - d
             ew = self.eps * self._s[j] ** 2 / self.delta
-            energy += 0.5 * ew * float(np.sum(g * g))
-            self.n_active += int(k.size)
-            self.closest = min(self.closest, float(d.min()))
-            nv = r / d[:, None]
-            fr = -ew * g[:, None] * nv  # ∂Ψ/∂r, r = x_k − x_l: on x_k, and its negative on x_l
-            fx = np.zeros((N, 2))
-            np.add.at(fx, k, fr)
-            np.add.at(fx, l, -fr)
+            e_pair = 0.5 * ew * phi * g * g
+            if not np.any(e_pair > 0):
+                continue
+            energy += float(np.sum(e_pair))
+            self.n_active += int(np.count_nonzero(phi > 0))
+            self.closest = min(self.closest, float(d[phi > 0].min()))
+            va, vb = bh - c[:, None] * ah, ah - c[:, None] * bh
+            ca, cb = va / la[:, None], vb / lb[:, None]  # ∂c/∂a, ∂c/∂b
+            half = 0.5 * ew * g * g
+            # gradient in y = (r, a, b)
+            gy = np.concatenate([(-ew * phi * g)[:, None] * nv, (half * dphi)[:, None] * ca,
+                                 (half * dphi)[:, None] * cb], axis=1)  # (P, 6)
+            # y = T z, z the six points' coordinates (12): r = x_k − x_l, a = x_k+1 − x_k−1, …
+            T = np.zeros((6, 12))
+            for row, (plus, minus) in enumerate(((0, 1), (2, 3), (4, 5))):
+                T[2 * row : 2 * row + 2, 2 * plus : 2 * plus + 2] = np.eye(2)
+                T[2 * row : 2 * row + 2, 2 * minus : 2 * minus + 2] = -np.eye(2)
+            gz = gy @ T  # (P, 12)
+            zi = (2 * pts[:, :, None] + np.arange(2)).reshape(len(k), 12)  # rows of f_x
+            fx = np.bincount(zi.ravel(), weights=gz.ravel(), minlength=2 * N)
             B = self._map(j)
-            f += B.T @ fx.ravel()
+            f += B.T @ fx
             if want_matrix:
-                nn = nv[:, :, None] * nv[:, None, :]
-                H = ew * (nn - (g / d)[:, None, None] * (np.eye(2) - nn))  # ∂²Ψ/∂r² (P, 2, 2)
-                a = np.arange(2)
-                rows, cols, vals = [], [], []
-                for p_, q_, sign in ((k, k, 1.0), (l, l, 1.0), (k, l, -1.0), (l, k, -1.0)):
-                    rows.append((2 * p_[:, None, None] + a[None, :, None]).repeat(2, 2).ravel())
-                    cols.append((2 * q_[:, None, None] + a[None, None, :]).repeat(2, 1).ravel())
-                    vals.append(sign * H.ravel())
-                Kx = sp.csr_matrix((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))),
-                                   shape=(2 * N, 2 * N))
+                I2 = np.eye(2)
+                outer = np.einsum
+                nn = outer("pi,pj->pij", nv, nv)
+                Hrr = (ew * phi)[:, None, None] * (nn - (g / d)[:, None, None] * (I2 - nn))
+                Hra = (-ew * dphi * g)[:, None, None] * outer("pi,pj->pij", nv, ca)
+                Hrb = (-ew * dphi * g)[:, None, None] * outer("pi,pj->pij", nv, cb)
+                caa = -(outer("pi,pj->pij", ah, va) + outer("pi,pj->pij", va, ah)
+                        + c[:, None, None] * (I2 - outer("pi,pj->pij", ah, ah))) / (la * la)[:, None, None]
+                cbb = -(outer("pi,pj->pij", bh, vb) + outer("pi,pj->pij", vb, bh)
+                        + c[:, None, None] * (I2 - outer("pi,pj->pij", bh, bh))) / (lb * lb)[:, None, None]
+                cab = ((I2 - outer("pi,pj->pij", bh, bh)) - outer("pi,pj->pij", ah, vb)) / (la * lb)[:, None, None]
+                Haa = half[:, None, None] * (ddphi[:, None, None] * outer("pi,pj->pij", ca, ca)
+                                              + dphi[:, None, None] * caa)
+                Hbb = half[:, None, None] * (ddphi[:, None, None] * outer("pi,pj->pij", cb, cb)
+                                              + dphi[:, None, None] * cbb)
+                Hab = half[:, None, None] * (ddphi[:, None, None] * outer("pi,pj->pij", ca, cb)
+                                              + dphi[:, None, None] * cab)
+                Hy = np.zeros((len(k), 6, 6))
+                Hy[:, 0:2, 0:2], Hy[:, 2:4, 2:4], Hy[:, 4:6, 4:6] = Hrr, Haa, Hbb
+                Hy[:, 0:2, 2:4], Hy[:, 0:2, 4:6], Hy[:, 2:4, 4:6] = Hra, Hrb, Hab
+                Hy[:, 2:4, 0:2], Hy[:, 4:6, 0:2], Hy[:, 4:6, 2:4] = (Hra.transpose(0, 2, 1), Hrb.transpose(0, 2, 1),
+                                                                     Hab.transpose(0, 2, 1))
+                Hz = np.einsum("ya,pyb,bz->paz", T, Hy, T)  # (P, 12, 12)
+                rows = np.broadcast_to(zi[:, :, None], Hz.shape).ravel()
+                cols = np.broadcast_to(zi[:, None, :], Hz.shape).ravel()
+                Kx = sp.csr_matrix((Hz.ravel(), (rows, cols)), shape=(2 * N, 2 * N))
                 K += (B.T @ Kx @ B).toarray()
         return f, K, energy
 
@@ -234,3 +283,16 @@ class CavityContact:
             self._maps[j] = sp.csr_matrix((vals.ravel(), (rows.ravel(), cols.ravel())),
                                           shape=(2 * N, len(self.dofs)))
         return self._maps[j]
+
+
+#: c below which a pair counts in full: normals more than 120° apart
+FULL_FACING = -0.5
+
+
+def _facing_weight(c: np.ndarray):
+    """(φ, φ', φ'') of the pairs' weight in c = n_k · n_l: 1 for c ≤ FULL_FACING, 0 for
+    c ≥ 0, a C¹ smoothstep between, so that a pair enters as its normals turn to face."""
+    t = np.clip(c / FULL_FACING, 0.0, 1.0)
+    inside = (t > 0) & (t < 1)
+    dt = np.where(inside, 1.0 / FULL_FACING, 0.0)
+    return t * t * (3 - 2 * t), 6 * t * (1 - t) * dt, 6 * (1 - 2 * t) * dt * dt

@@ -77,7 +77,7 @@ def _run(args: argparse.Namespace) -> int:
         from .cavity import closed_cavity_warning
 
         d = result.diagnostics
-        print(f"warning           {closed_cavity_warning(d['outlines'], d['h_min'])}")
+        print(f"warning           {closed_cavity_warning(d['outlines'], d['h_min'], d.get('cavity_contact', 0.0))}")
     print(f"output            {out}")
     return 0 if result.converged else 2
 
@@ -267,8 +267,8 @@ def _sweep(args: argparse.Namespace) -> int:
               f"with a later loading.steady_from")
     if closed:
         print(f"cavity closed     {closed} case(s) whose soft particle's cavity walls came closer than one "
-              f"master element (cavity_closed in study.nc): the model has no contact between them, so "
-              f"their signal may depend on the path (tribocell run prints why)")
+              f"master element (cavity_closed in study.nc): without solver.cavity_contact the model has "
+              f"no contact between them, so their signal may depend on the path (tribocell run prints why)")
     for key, reason in list(report.failed.items())[:5]:
         print(f"failed            {key}: {reason}")
     if report.interrupted:

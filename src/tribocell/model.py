@@ -313,6 +313,16 @@ class Model:
         u = self.expand(q, U)
         return self.outlines.state(u[self.master.dof0 : self.master.dof0 + self.master.n_dofs].reshape(-1, 2))
 
+    def cavity_contact_state(self, q: np.ndarray, U: float) -> tuple[int, float]:
+        """(pairs in contact, their closest distance in µm) of the cavity contact (theory
+        §10.6) in the state (q, U); (0, inf) without contact there or without the option."""
+        cc = self.cavity_contact
+        if cc is None:
+            return 0, float("inf")
+        u = self.expand(q, U)
+        cc.evaluate(u[self.master.dof0 : self.master.dof0 + self.master.n_dofs].reshape(-1, 2), False)
+        return cc.n_active, cc.closest
+
     def initial_state(self) -> ContactState:
         return self.contact.initial_state()
 

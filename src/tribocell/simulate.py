@@ -151,7 +151,10 @@ def simulate(config: Config | None = None, progress: bool = False, threads: int 
                                # how far each soft particle's cavity has closed in the last
                                # converged state (theory §10.4), against the master's h_min
                                "outlines": stepper.model.outline_state(stepper.q, stepper.U),
-                               "h_min": stepper.model.contact.h_min})
+                               "h_min": stepper.model.contact.h_min,
+                               # µm, the clearance of the cavity contact (theory §10.6); 0: off
+                               "cavity_contact": (stepper.model.cavity_contact.delta
+                                                  if stepper.model.cavity_contact is not None else 0.0)})
 
 
 class _RampBar:

@@ -1356,7 +1356,14 @@ class Stepper:
         if not c.det_f < NEAR_INVERSION:
             return ""
         why = "; the last converged state is near inversion: " + c.describe()
-        if c.part == "particle" and self.model.master.KLq.size:  # the linear void, theory §10.5
+        cc = self.model.cavity_contact
+        if c.part == "particle" and self.model.master.KLq.size and cc is not None:  # theory §10.6
+            n_pairs, closest = self.model.cavity_contact_state(self.q, self.U)
+            why += (f": the cavity is closing; the linear void (solver.linear_void) lets its points invert, and "
+                    f"the cavity contact (solver.cavity_contact, theory §10.6) holds its walls {cc.delta:.3g} µm "
+                    f"apart ({n_pairs} pairs of facing points in contact"
+                    + (f", the closest {closest:.3g} µm apart)" if n_pairs else ")"))
+        elif c.part == "particle" and self.model.master.KLq.size:  # the linear void, theory §10.5
             why += (": the cavity is closing; the linear void (solver.linear_void) lets its points invert, so "
                     "nothing but the volumetric barrier (solver.cavity_barrier, theory §10.3) keeps its walls "
                     "from passing through each other" + (", and here they have" if c.det_f < 0 else ""))
