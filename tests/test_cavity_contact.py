@@ -9,6 +9,7 @@ from tribocell.cavity import CavityContact
 from tribocell.config import ConfigError
 from tribocell.model import Model, body_maps
 from tribocell.phase import particle_circles
+from tribocell.solver import Stepper
 
 
 def _contact(delta=0.15, **over):
@@ -93,3 +94,44 @@ def test_the_model_with_cavity_contact_is_unchanged_while_the_walls_stay_apart_a
 def test_a_clearance_beyond_its_range_is_refused():
     with pytest.raises(ConfigError, match="cavity_contact"):
         cell(GENTLE, solver__cavity_contact=1.5).resolve()
+
+
+def _ramped(**over):
+    """The frictionless near-void of test_linear_void (MR 10⁻⁴, p̄ = 2 MPa, G_s 0.5 MPa)
+    on a coarse master, after the pressure ramp, with the linear void."""
+    cfg = cell(GENTLE, **{"master.particle.vf": 0.25, "master.particle.shift": 2.5, "master.particle.mr": 1e-4,
+                          "interface.mu": 0.0, "loading.pressure": 2.0, "slave.shear_modulus": 0.5,
+                          "solver.linear_void": 1e-3, "master.elements": [4, 6], "slave.elements": [2, 3],
+                          **over}).resolve()
+    model = Model(cfg)
+    st = Stepper(model, cfg)
+    st.approach()
+    st.ramp(cfg.loading.ramp_steps)
+    return model, st
+
+
+def test_under_the_pressure_the_cavity_walls_meet_instead_of_passing_through_each_other():
+    """The linear void alone lets the ramp close the cavity through itself: its outline
+    turns inside out (a negative area). With the cavity contact the walls are held about
+    δ apart, the outline keeps a positive area, and the failure message would say so."""
+    free, st0 = _ramped()
+    assert st0.p == pytest.approx(2.0) and free.outline_state(st0.q, st0.U)[0].area_ratio < 0
+    held, st = _ramped(**{"solver.cavity_contact": 0.25})
+    assert st.p == pytest.approx(2.0)
+    o = held.outline_state(st.q, st.U)[0]
+    n_pairs, closest = held.cavity_contact_state(st.q, st.U)
+    delta = held.cavity_contact.delta
+    assert 0.05 < o.area_ratio < 0.5 and n_pairs > 100
+    assert 0.5 * delta < closest < delta
+    assert "holds its walls" in st._compression_clause()
+
+
+def test_a_closed_cavity_is_reported_as_held_where_the_contact_is_on():
+    from tribocell.cavity import Outline, closed_cavity_warning
+
+    closed = [Outline(0, 0.12, 0.15, (3.0, 4.0), 4.37)]
+    free = closed_cavity_warning(closed, 0.625)
+    held = closed_cavity_warning(closed, 0.625, contact=0.156)
+    assert "no contact between those walls" in free and "solver.cavity_contact" not in free
+    assert "holds them about 0.156 µm apart" in held and "no contact" not in held
+    assert closed_cavity_warning([Outline(0, 0.5, 0.9, (3.0, 4.0), 4.37)], 0.625, contact=0.156) is None
