@@ -132,6 +132,6 @@ def test_a_closed_cavity_is_reported_as_held_where_the_contact_is_on():
     closed = [Outline(0, 0.12, 0.15, (3.0, 4.0), 4.37)]
     free = closed_cavity_warning(closed, 0.625)
     held = closed_cavity_warning(closed, 0.625, contact=0.156)
-    assert "no contact between those walls" in free and "solver.cavity_contact" not in free
+    assert "no contact between those walls" in free and "holds them" not in free
     assert "holds them about 0.156 µm apart" in held and "no contact" not in held
     assert closed_cavity_warning([Outline(0, 0.5, 0.9, (3.0, 4.0), 4.37)], 0.625, contact=0.156) is None

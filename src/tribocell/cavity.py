@@ -9,8 +9,9 @@ near-void's cavity has closed: the area the deformed outline encloses against th
 reference polygon's (the shoelace formula; a homogeneous deformation F scales it by det F
 exactly, as the B-splines reproduce linear fields), and the closest approach of two of
 its points at least a quarter turn apart (a distance of at least r√2 in the reference
-circle), where the walls would touch. The model has no contact between those walls;
-the failure message reports both, so a collapse is seen for what it is.
+circle), where the walls would touch. Without the option of :class:`CavityContact`
+(theory §10.6) the model has no contact between those walls; the failure message
+reports both, so a collapse is seen for what it is.
 """
 
 from __future__ import annotations
@@ -103,10 +104,10 @@ def closed_cavity(outlines, h_min: float) -> Outline | None:
     """Of the outlines ``outlines`` (:meth:`Outlines.state`), the one whose walls have come
     closest, if they are closer than ``h_min`` (µm, the master's smallest element), else
     None. Such a cavity has as good as closed: the mesh no longer resolves what lies
-    between its walls, and the model has no contact between them, so where the cavity
-    folds is left to the path, and the signal with it (docs/verification.md §5b: one
-    such cell, without the step error bound, gave P2P 0.097 and 0.121 at two fallback
-    densities)."""
+    between its walls, and without :class:`CavityContact` nothing keeps them apart, so
+    where the cavity folds is left to the path, and the signal with it
+    (docs/verification.md §5b: one such cell, without the step error bound, gave P2P
+    0.097 and 0.121 at two fallback densities)."""
     o = most_closed(outlines)
     return o if o is not None and o.gap < h_min else None
 
@@ -131,7 +132,9 @@ def closed_cavity_warning(outlines, h_min: float, contact: float = 0.0) -> str |
             f"itself with the dynamic steps resolved, docs/verification.md §5b). The linear void with a "
             f"volumetric barrier (solver.linear_void = 0.001, solver.cavity_barrier = 30; theory §10.3, §10.5) "
             f"gives the closing cavity a response of its own: on that frictionless cell it kept the walls "
-            f"0.86 µm apart and completed three passes; with μ 0.5 the walls still passed through each other")
+            f"0.86 µm apart and completed three passes; with μ 0.5 the walls still passed through each other. "
+            f"The cavity contact (solver.cavity_contact = 0.25 with those two, theory §10.6) is the contact "
+            f"between the walls itself")
 
 
 #: points on each outline of the cavity contact (theory §10.6): the reference spacing

@@ -1366,7 +1366,8 @@ class Stepper:
         elif c.part == "particle" and self.model.master.KLq.size:  # the linear void, theory §10.5
             why += (": the cavity is closing; the linear void (solver.linear_void) lets its points invert, so "
                     "nothing but the volumetric barrier (solver.cavity_barrier, theory §10.3) keeps its walls "
-                    "from passing through each other" + (", and here they have" if c.det_f < 0 else ""))
+                    "from passing through each other" + (", and here they have" if c.det_f < 0 else "")
+                    + " (solver.cavity_contact, theory §10.6, is the contact between them)")
         elif c.part == "particle":
             why += (": the particle is collapsing, as a near-void does under this pressure: its material "
                     "folds, and the model has no contact between the walls of a closing cavity (a "
@@ -1374,7 +1375,8 @@ class Stepper:
                     "solver.gradient_regularization = 0.01, carries some such cells on, at a cost in "
                     "physics: theory §10.2–10.3; so does the barrier over a void whose share is linear, "
                     "solver.linear_void = 0.001 with solver.cavity_barrier = 30, without the strain "
-                    "gradient: theory §10.5)")
+                    "gradient: theory §10.5; and solver.cavity_contact = 0.25 with those two keeps the walls "
+                    "from passing through each other: theory §10.6)")
         outlines = self.model.outline_state(self.q, self.U) if c.part == "particle" else []
         if outlines:  # how far the cavity has closed (theory §10.4)
             why += "; " + min(outlines, key=lambda o: o.area_ratio).describe()
