@@ -118,6 +118,29 @@ def test_the_model_tangent_with_the_linear_void_matches_finite_differences_where
     assert np.max(np.abs(J - K)) <= 1e-6 * np.max(np.abs(K))
 
 
+def test_the_barrier_over_an_inverted_linear_void_has_the_tangent_of_finite_differences():
+    """The state above with the volumetric barrier as well (theory §10.3): at the void's
+    inverted points J < 0 < J_b, where the barrier's stress κ G_m s (J_b − J) cof F is
+    largest, and its tangent must hold there too (∂ cof F/∂F is constant in 2D)."""
+    base = cell(GENTLE, **{"slave.elements": [2, 3], "master.elements": [4, 6],
+                           "master.particle": {"mr": 1e-4, "shift": 2.7, "vf": 0.25}})
+    cfg = base.with_overrides({"solver.linear_void": 1e-3}).resolve()
+    st = Stepper(Model(cfg), cfg)  # the state of the test above, reached without the barrier
+    st.approach()
+    st.ramp(2)
+    model = Model(base.with_overrides({"solver.linear_void": 1e-3, "solver.cavity_barrier": 30.0}).resolve())
+    U, q = st.U + 0.005, st._rigid_shift(dU=0.005)
+    q = q + 0.02 * np.random.default_rng(5).standard_normal(model.n)
+    u = model.expand(q, U)
+    els, dofs, _ = model._barrier
+    G = model.master.mesh.dNdX[els]
+    F = np.eye(2) + np.einsum("eai,eqaj->eqij", u[dofs].reshape(len(els), -1, 2), G)
+    assert np.linalg.det(F).min() < 0  # the barrier acts on inverted points
+    K = model.evaluate(q, U, st.p, st.cs.copy()).K.toarray()
+    J = model_fd_tangent(model, q, U, st)
+    assert np.max(np.abs(J - K)) <= 1e-6 * np.max(np.abs(K))
+
+
 def test_where_the_hyperelastic_near_void_converges_the_linear_one_gives_its_signal():
     """The gentle cell with a near-void under p̄ = 0.2 MPa, μ = 0.3: the void's energy
     is 10⁻⁴ of the matrix's either way, so AFC and P2P agree to far better than the

@@ -34,6 +34,11 @@ from .spline import gauss_points
 from .texture import FourierProfile
 
 
+#: ∂H_ij/∂F_kl of the 2D cofactor H = [[F₁₁, −F₁₀], [−F₀₁, F₀₀]]
+_D_COFACTOR = np.zeros((2, 2, 2, 2))
+_D_COFACTOR[0, 0, 1, 1] = _D_COFACTOR[1, 1, 0, 0] = 1.0
+_D_COFACTOR[0, 1, 1, 0] = _D_COFACTOR[1, 0, 0, 1] = -1.0
+
 @dataclass
 class Body:
     mesh: BodyMesh
@@ -385,8 +390,10 @@ class Model:
         F = np.eye(2) + np.einsum("eai,eqaj->eqij", ue, G)
         J = F[..., 0, 0] * F[..., 1, 1] - F[..., 0, 1] * F[..., 1, 0]
         g = np.maximum(0.0, self.cfg.solver.cavity_barrier_j - J)
-        if not np.any(g > 0):
+        act = np.any(g > 0, axis=1)  # the elements with a point below J_b; the rest add exact zeros
+        if not act.any():
             return 0.0
+        els, dofs, w, G, F, J, g = els[act], dofs[act], w[act], G[act], F[act], J[act], g[act]
         # cofactor H = ∂J/∂F; P = ψ' H with ψ' = −w g; A = ψ'' H⊗H + ψ' ∂H/∂F, ψ'' = w [J < J_b]
         H = np.stack([np.stack([F[..., 1, 1], -F[..., 1, 0]], -1),
                       np.stack([-F[..., 0, 1], F[..., 0, 0]], -1)], -2)
@@ -395,10 +402,10 @@ class Model:
         np.add.at(f, dofs, fe)
         if data is not None:
             HH = np.einsum("eqij,eqkl->eqijkl", H, H)
-            inv_j = np.divide(1.0, J, out=np.zeros_like(J), where=J > 0)  # J ≤ 0: rejected anyway
-            dH = (HH - np.einsum("eqil,eqkj->eqijkl", H, H)) * inv_j[..., None, None, None, None]
-            A = (w * (g > 0))[..., None, None, None, None] * HH + dpsi[..., None, None, None, None] * dH
-            ke = np.einsum("eqaj,eqijkl,eqbl->eaibk", G, A, G).reshape(fe.shape + fe.shape[-1:])
+            # in 2D the cofactor is linear in F, ∂H/∂F a constant (defined for every J, as
+            # the linear void's inverted points need, theory §10.5)
+            A = (w * (g > 0))[..., None, None, None, None] * HH + dpsi[..., None, None, None, None] * _D_COFACTOR
+            ke = np.einsum("eqaj,eqijkl,eqbl->eaibk", G, A, G, optimize=True).reshape(fe.shape + fe.shape[-1:])
             scatter(ke, self._bulk_slots[1][els], data)
         return 0.5 * float(np.sum(w * g * g))
 
