@@ -147,16 +147,17 @@ class CavityContact:
 
     The outline points x_k of :class:`Outlines` (N_CONTACT_POINTS per particle) are
     linear in the master's control-point displacements. Two points k, l of one outline
-    that face each other across the cavity (opposed deformed outward normals, n_k · n_l
-    < 0, each on the inner side of the other) and lie at least ``min_turn`` of a turn
-    apart on the reference circle form a pair; a pair closer than
-    the clearance δ is pushed apart by
+    that face each other across the cavity (each on the inner side of the other, their
+    deformed outward normals opposed, n_k · n_l < 0) and lie at least ``min_turn`` of a
+    turn apart on the reference circle form a pair; a pair closer than the clearance δ
+    is pushed apart by
 
-        Ψ_c = Σ_pairs ½ ε w ⟨δ − |x_k − x_l|⟩²,   w = s² / δ,
+        Ψ_c = Σ_pairs ½ ε w φ(n_k · n_l) ⟨δ − |x_k − x_l|⟩²,   w = s² / δ,
 
     s = 2πr/N the reference spacing, so that Ψ_c is the double integral ½ ∫∫ ε ⟨δ − d⟩²
-    ds dt / δ over the two walls. The term is exactly zero while the walls stay δ apart,
-    so a cavity that does not close has the same equations.
+    ds dt / δ over the two walls, and φ (:func:`_facing_weight`) rises smoothly from 0
+    to 1 as the normals turn to face each other. The term is exactly zero while the
+    walls stay δ apart, so a cavity that does not close has the same equations.
     """
 
     def __init__(self, circles, mesh, indices, dof0: int, eps: float, delta: float,
