@@ -132,7 +132,8 @@ def closed_cavity_warning(outlines, h_min: float, contact: float = 0.0) -> str |
             f"itself with the dynamic steps resolved, docs/verification.md §5b). The linear void with a "
             f"volumetric barrier (solver.linear_void = 0.001, solver.cavity_barrier = 30; theory §10.3, §10.5) "
             f"gives the closing cavity a response of its own: on that frictionless cell it kept the walls "
-            f"0.86 µm apart and completed three passes; with μ 0.5 the walls still passed through each other. "
+            f"0.86 µm apart and completed three passes, and they also complete the μ 0.5, G_s 0.5 MPa "
+            f"counterpart (its cavity closed). "
             f"The cavity contact (solver.cavity_contact = 0.25 with those two, theory §10.6) is the contact "
             f"between the walls itself")
 
