@@ -26,6 +26,12 @@ from scipy.spatial import cKDTree
 N_POINTS = 256
 
 
+def _separation(n_points: int) -> np.ndarray:
+    """(N, N): how many points apart two of an outline's N points are, around the circle."""
+    k = np.arange(n_points)
+    return np.abs((k[:, None] - k[None, :] + n_points // 2) % n_points - n_points // 2)
+
+
 @dataclass(frozen=True)
 class Outline:
     """How far one particle's outline has closed in a state."""
@@ -69,9 +75,7 @@ class Outlines:
             self.w.append((nx[:, None, :] * ny[:, :, None]).reshape(n_points, -1))
             self.r.append(c.r)
         # pairs a quarter turn or more apart
-        k = np.arange(n_points)
-        sep = np.abs((k[:, None] - k[None, :] + n_points // 2) % n_points - n_points // 2)
-        self._far = sep >= n_points // 4
+        self._far = _separation(n_points) >= n_points // 4
 
     def points(self, j: int, u_cp: np.ndarray) -> np.ndarray:
         """Deformed points (N, 2) of outline ``j`` for control-point displacements ``u_cp``
@@ -166,9 +170,7 @@ class CavityContact:
         self.outlines = Outlines(circles, mesh, indices, n_points)
         self.eps, self.delta = float(eps), float(delta)
         self.n_points = n_points
-        k = np.arange(n_points)
-        sep = np.abs((k[:, None] - k[None, :] + n_points // 2) % n_points - n_points // 2)
-        self._apart = np.triu(sep >= max(1, int(round(min_turn * n_points))), 1)  # k < l
+        self._apart = np.triu(_separation(n_points) >= max(1, int(round(min_turn * n_points))), 1)  # k < l
         #: the master's control points that some outline point depends on, sorted
         self.cps = np.unique(np.concatenate([cp.ravel() for cp in self.outlines.cp]))
         #: full dofs of those control points: (x, y) of each, in the order of ``cps``
@@ -237,40 +239,34 @@ class CavityContact:
             # gradient in y = (r, a, b)
             gy = np.concatenate([(-ew * phi * g)[:, None] * nv, (half * dphi)[:, None] * ca,
                                  (half * dphi)[:, None] * cb], axis=1)  # (P, 6)
-            # y = T z, z the six points' coordinates (12): r = x_k − x_l, a = x_k+1 − x_k−1, …
-            T = np.zeros((6, 12))
-            for row, (plus, minus) in enumerate(((0, 1), (2, 3), (4, 5))):
-                T[2 * row : 2 * row + 2, 2 * plus : 2 * plus + 2] = np.eye(2)
-                T[2 * row : 2 * row + 2, 2 * minus : 2 * minus + 2] = -np.eye(2)
-            gz = gy @ T  # (P, 12)
+            gz = gy @ _PAIR_MAP  # (P, 12)
             zi = (2 * pts[:, :, None] + np.arange(2)).reshape(len(k), 12)  # rows of f_x
             fx = np.bincount(zi.ravel(), weights=gz.ravel(), minlength=2 * N)
             B = self._map(j)
             f += B.T @ fx
             if want_matrix:
                 I2 = np.eye(2)
-                outer = np.einsum
-                nn = outer("pi,pj->pij", nv, nv)
+                nn = _outer(nv, nv)
                 Hrr = (ew * phi)[:, None, None] * (nn - (g / d)[:, None, None] * (I2 - nn))
-                Hra = (-ew * dphi * g)[:, None, None] * outer("pi,pj->pij", nv, ca)
-                Hrb = (-ew * dphi * g)[:, None, None] * outer("pi,pj->pij", nv, cb)
-                caa = -(outer("pi,pj->pij", ah, va) + outer("pi,pj->pij", va, ah)
-                        + c[:, None, None] * (I2 - outer("pi,pj->pij", ah, ah))) / (la * la)[:, None, None]
-                cbb = -(outer("pi,pj->pij", bh, vb) + outer("pi,pj->pij", vb, bh)
-                        + c[:, None, None] * (I2 - outer("pi,pj->pij", bh, bh))) / (lb * lb)[:, None, None]
-                cab = ((I2 - outer("pi,pj->pij", bh, bh)) - outer("pi,pj->pij", ah, vb)) / (la * lb)[:, None, None]
-                Haa = half[:, None, None] * (ddphi[:, None, None] * outer("pi,pj->pij", ca, ca)
+                Hra = (-ew * dphi * g)[:, None, None] * _outer(nv, ca)
+                Hrb = (-ew * dphi * g)[:, None, None] * _outer(nv, cb)
+                caa = -(_outer(ah, va) + _outer(va, ah)
+                        + c[:, None, None] * (I2 - _outer(ah, ah))) / (la * la)[:, None, None]
+                cbb = -(_outer(bh, vb) + _outer(vb, bh)
+                        + c[:, None, None] * (I2 - _outer(bh, bh))) / (lb * lb)[:, None, None]
+                cab = ((I2 - _outer(bh, bh)) - _outer(ah, vb)) / (la * lb)[:, None, None]
+                Haa = half[:, None, None] * (ddphi[:, None, None] * _outer(ca, ca)
                                               + dphi[:, None, None] * caa)
-                Hbb = half[:, None, None] * (ddphi[:, None, None] * outer("pi,pj->pij", cb, cb)
+                Hbb = half[:, None, None] * (ddphi[:, None, None] * _outer(cb, cb)
                                               + dphi[:, None, None] * cbb)
-                Hab = half[:, None, None] * (ddphi[:, None, None] * outer("pi,pj->pij", ca, cb)
+                Hab = half[:, None, None] * (ddphi[:, None, None] * _outer(ca, cb)
                                               + dphi[:, None, None] * cab)
                 Hy = np.zeros((len(k), 6, 6))
                 Hy[:, 0:2, 0:2], Hy[:, 2:4, 2:4], Hy[:, 4:6, 4:6] = Hrr, Haa, Hbb
                 Hy[:, 0:2, 2:4], Hy[:, 0:2, 4:6], Hy[:, 2:4, 4:6] = Hra, Hrb, Hab
                 Hy[:, 2:4, 0:2], Hy[:, 4:6, 0:2], Hy[:, 4:6, 2:4] = (Hra.transpose(0, 2, 1), Hrb.transpose(0, 2, 1),
                                                                      Hab.transpose(0, 2, 1))
-                Hz = np.einsum("ya,pyb,bz->paz", T, Hy, T)  # (P, 12, 12)
+                Hz = np.einsum("ya,pyb,bz->paz", _PAIR_MAP, Hy, _PAIR_MAP)  # (P, 12, 12)
                 rows = np.broadcast_to(zi[:, :, None], Hz.shape).ravel()
                 cols = np.broadcast_to(zi[:, None, :], Hz.shape).ravel()
                 Kx = sp.csr_matrix((Hz.ravel(), (rows, cols)), shape=(2 * N, 2 * N))
@@ -288,6 +284,16 @@ class CavityContact:
             self._maps[j] = sp.csr_matrix((vals.ravel(), (rows.ravel(), cols.ravel())),
                                           shape=(2 * N, len(self.dofs)))
         return self._maps[j]
+
+
+#: y = (r, a, b) of a pair from its six points' coordinates z (x_k, x_l, x_k+1, x_k−1,
+#: x_l+1, x_l−1): r = x_k − x_l, a = x_k+1 − x_k−1, b = x_l+1 − x_l−1
+_PAIR_MAP = np.kron(np.array([[1.0, -1, 0, 0, 0, 0], [0, 0, 1, -1, 0, 0], [0, 0, 0, 0, 1, -1]]), np.eye(2))
+
+
+def _outer(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """(P, 2, 2): the outer products of rows of ``a`` and ``b``."""
+    return a[:, :, None] * b[:, None, :]
 
 
 #: c below which a pair counts in full: normals more than 120° apart

@@ -255,7 +255,6 @@ class Model:
         self._contact_ok = self._contact_slots >= 0
         self._contact_slots_ok = self._contact_slots[self._contact_ok]
         if self.cavity_contact is not None:
-            weq = self.eq[self.cavity_contact.dofs]
             ws = slots(weq[:, None], weq[None, :])
             self._cavity_slots = (ws >= 0, ws[ws >= 0])
         self.diag_slots = slots(np.arange(n), np.arange(n))
@@ -315,8 +314,11 @@ class Model:
         (:class:`tribocell.cavity.Outline`; empty without soft particles)."""
         if self.outlines is None:
             return []
-        u = self.expand(q, U)
-        return self.outlines.state(u[self.master.dof0 : self.master.dof0 + self.master.n_dofs].reshape(-1, 2))
+        return self.outlines.state(self._master_cp(self.expand(q, U)))
+
+    def _master_cp(self, u: np.ndarray) -> np.ndarray:
+        """(n_cp, 2): the master's control-point displacements in the full vector ``u``."""
+        return u[self.master.dof0 : self.master.dof0 + self.master.n_dofs].reshape(-1, 2)
 
     def cavity_contact_state(self, q: np.ndarray, U: float) -> tuple[int, float]:
         """(pairs in contact, their closest distance in µm) of the cavity contact (theory
@@ -324,8 +326,7 @@ class Model:
         cc = self.cavity_contact
         if cc is None:
             return 0, float("inf")
-        u = self.expand(q, U)
-        cc.evaluate(u[self.master.dof0 : self.master.dof0 + self.master.n_dofs].reshape(-1, 2), False)
+        cc.evaluate(self._master_cp(self.expand(q, U)), False)
         return cc.n_active, cc.closest
 
     def initial_state(self) -> ContactState:
@@ -443,8 +444,7 @@ class Model:
         if self._barrier is not None:
             energy += self._barrier_term(u, f, data)
         if self.cavity_contact is not None:
-            m = self.master
-            fc, Kc, ec = self.cavity_contact.evaluate(u[m.dof0 : m.dof0 + m.n_dofs].reshape(-1, 2), want_matrix)
+            fc, Kc, ec = self.cavity_contact.evaluate(self._master_cp(u), want_matrix)
             if ec > 0:
                 f[self.cavity_contact.dofs] += fc
                 energy += ec
