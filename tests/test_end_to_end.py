@@ -42,8 +42,10 @@ def test_run_that_stops_early_keeps_its_steps(tmp_path):
             "--set", "slave.texture.rms=0", "--set", "slave.elements=[2, 3]",
             "--set", "master.elements=[6, 6]", "--set", "loading.passes=1",
             "--set", "loading.steps_per_pass=6",
-            # Newton allowed a single iteration: the first sliding step cannot converge
-            "--set", "solver.max_newton=1", "--set", "solver.min_step=0.5"]
+            # Newton allowed a single iteration: the ramp's first increment cannot converge
+            # quasi-statically (inertia would carry it: the fallback is off)
+            "--set", "solver.max_newton=1", "--set", "solver.min_step=0.5",
+            "--set", "dynamics.fallback=false"]
     assert main(argv) == 2
     summary = json.loads((out / "summary.json").read_text())
     assert summary["converged"] is False

@@ -157,10 +157,12 @@ def test_a_collapsing_near_void_says_so():
     """A near-void particle (MR = 1e-4) close under the master's surface, pressed at
     p̄ = 2 MPa = 3.2 G_m: the cavity closes, its walls fold, and the ramp stops. The
     message says that the last converged state is near inversion in the particle, while
-    the matrix around it stays far from inversion."""
+    the matrix around it stays far from inversion. (Quasi-statically: the ramp's
+    inertia fallback carries this cell past the fold, test_the_ramp_falls_back_…)"""
     r = simulate(cell(GENTLE, **{"master.particle.vf": 0.25, "master.particle.shift": 2.5,
                                  "master.particle.mr": 1e-4, "interface.mu": 0.0,
-                                 "loading.pressure": 2.0, "slave.shear_modulus": 0.5}))
+                                 "loading.pressure": 2.0, "slave.shear_modulus": 0.5,
+                                 "dynamics.fallback": False}))
     assert not r.converged
     assert "near inversion" in r.status and "in a particle of the master" in r.status, r.status
     assert "closing cavity" in r.status and "folds" in r.status
@@ -199,6 +201,43 @@ def test_fallback_passes_a_quasi_static_failure_and_marks_its_steps(monkeypatch,
     s = summarize(r)
     assert s["afc"] == pytest.approx(cfg.interface.mu, rel=1e-6)
     assert summary_dict(r)["regularized_steps"] == reg.sum()
+
+
+def test_the_ramp_falls_back_on_inertia_where_it_cannot_pass_a_pressure(monkeypatch, track_dynamic):
+    """Every quasi-static solve at 0.1 < p < 0.5 MPa fails (as NaN): the force-controlled
+    ramp cannot pass 0.1 MPa even with its cut-back, and stops there with the fallback
+    off. With it on, the ramp goes on with inertia from its last converged state, to p̄,
+    where the state settles into the quasi-static one; the slide is then quasi-static
+    throughout and gives the unsabotaged run's signal (flat on flat: MFC = μ)."""
+    cfg = cell(FLAT, loading__ramp_steps=4)
+    ref = simulate(cfg)
+    evaluate = Model.evaluate
+
+    def bad(self, q, U, p, cs, want_matrix=True):
+        ev = evaluate(self, q, U, p, cs, want_matrix)
+        if 0.1 < p < 0.5 and not _dynamic_now[0]:
+            ev.R[0] = np.nan
+        return ev
+
+    monkeypatch.setattr(Model, "evaluate", bad)
+    stopped = simulate(cfg.with_overrides({"dynamics.fallback": False}))
+    assert not stopped.converged and not stopped.sliding.any()
+    assert stopped.status.startswith("step cut below the minimum at U = 0 µm") and "NaN" in stopped.status
+    assert 0.09 < stopped["pressure"][-1] <= 0.1  # the partial ramp is kept, up to the wall
+
+    r = simulate(cfg)
+    assert r.converged, r.status
+    ramp, reg = ~r.sliding, r["regularized"].astype(bool)
+    p = r["pressure"]
+    assert reg[ramp].any() and not reg[r.sliding].any()
+    first = np.flatnonzero(reg)[0]
+    assert p[first - 1] <= 0.1 < p[np.flatnonzero(reg)].max()  # from the wall on
+    assert not reg[np.flatnonzero(ramp)[-1]]  # the settled state at p̄ is quasi-static
+    assert p[np.flatnonzero(ramp)[-1]] == pytest.approx(cfg.loading.pressure)
+    assert summary_dict(r)["regularized_steps"] == reg.sum()
+    np.testing.assert_allclose(r["slide"][r.sliding], ref["slide"][ref.sliding], rtol=0, atol=1e-12)
+    np.testing.assert_allclose(r["mfc"][r.sliding], ref["mfc"][ref.sliding], rtol=0, atol=1e-8)
+    assert summarize(r)["afc"] == pytest.approx(cfg.interface.mu, rel=1e-6)
 
 
 def test_tiny_density_reproduces_the_quasi_static_signal():

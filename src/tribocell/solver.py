@@ -589,6 +589,8 @@ MAX_PATIENCE = 16
 #: a restart of the slide's step control (a fallback, the guard's last resort, the retry
 #: of a stopped run) begins from this many minimum quasi-static steps
 RESTART_STEPS = 16
+#: ramp steps' time a ramp that fell back on inertia may hold p̄ to settle (Stepper._settle)
+SETTLE_STEPS = 8
 
 
 def step_length(U: float, dU: float, U_end: float, base: float, offset: float,
@@ -871,12 +873,14 @@ class Stepper:
         u[d0 : d0 + nd] = um.ravel()
         return m.reduce(u), (np.maximum(S @ self.cs.lam_bar, 0.0), S @ self.cs.t_bar)
 
-    def advance(self, U, p, sliding, v_fixed=None, probe=False):
+    def advance(self, U, p, sliding, v_fixed=None, probe=False, dt=None):
         """One step to (U, p); returns the outcome, state committed only on success.
 
         ``probe``: the step is a trial of a longer step (a doubling, theory §7.4), which
         gets only the leading predictor and contact solver: where that fails the step is
-        cut back at the cost of one solve instead of every predictor's."""
+        cut back at the cost of one solve instead of every predictor's. ``dt`` (µs): the
+        time of a dynamic step that does not slide (the ramp's inertia fallback, theory
+        §7.8); a sliding step's is its slide over v̄."""
         dU, dp = U - self.U, p - self.p
         preds = []  # (kind, q, multipliers); None: the last multipliers
         transported = sliding and dU != 0 and v_fixed is None
@@ -899,11 +903,12 @@ class Stepper:
             preds.sort(key=lambda pr: pr[0] != self._lead)
         out = None
         self._inertia = None
-        if self.dynamic and sliding and dU != 0:
+        if self.dynamic and ((sliding and dU != 0) or dt is not None):
             m = self.model
-            self._inertia = Inertia(self._mass, m.indices, m.indptr, abs(dU) / self.velocity,
-                                    self.q, self.v, self.a, damping=self._damping,
-                                    v_ref=self._rigid_velocity() if self._damping > 0 else None)
+            # in the ramp the master is at rest but for its settling: v_ref = 0
+            v_ref = None if self._damping <= 0 else (self._rigid_velocity() if sliding else np.zeros(m.n))
+            self._inertia = Inertia(self._mass, m.indices, m.indptr, abs(dU) / self.velocity if dt is None else dt,
+                                    self.q, self.v, self.a, damping=self._damping, v_ref=v_ref)
         self.newton.inertia = self._inertia
         # eq. 7.1b: a quarter element, and never more than half the slide of the step
         lim = min(self.cfg.solver.max_correction * self._h_min, 0.5 * abs(dU))
@@ -996,7 +1001,8 @@ class Stepper:
             return ""
         t = self.newton.timings
         L = self.loop
-        if L is not None and 0.5 * I.dt * self.velocity < self.cfg.dynamics.min_step * L.base:
+        base = L.base if L is not None else self.base_step(self.cfg.loading.steps_per_pass)
+        if 0.5 * I.dt * self.velocity < self.cfg.dynamics.min_step * base:
             # half the step would be below dynamics.min_step: a cut-back could only end the
             # run, so the step is kept (and counted) as the best the minimum step allows
             t["n_time_over_at_min_step"] = t.get("n_time_over_at_min_step", 0) + 1
@@ -1119,7 +1125,13 @@ class Stepper:
 
         ``progress(p, cut)`` is called after every attempt with the pressure reached (MPa)
         and the size of the next increment as a fraction of a ramp step (below 1 while
-        the ramp cuts back)."""
+        the ramp cuts back).
+
+        Where a ramp step fails quasi-statically below the minimum increment and
+        ``dynamics.fallback`` is on, the ramp goes on from the last converged state with
+        inertia regularization (``dynamics.fallback_density``), each ramp step taking the
+        time of one sliding base step, to its end; there the state is let settle at p̄
+        until a quasi-static solve holds it, and the slide starts at rest (theory §7.8)."""
         p0 = max(self.history["fy"][-1] / self.W, 1e-6 * self.p_bar)
         self.p = p0
         self._prev = None
@@ -1127,31 +1139,70 @@ class Stepper:
             else np.full(1, self.p_bar)
         for p in targets:
             self._load_to(self.U, float(p), sliding=False, progress=progress)
+        if self.dynamic:
+            self._settle(progress)
 
-    def equilibrate(self):
-        """Re-solve the current load (after a change of model)."""
-        out = self.advance(self.U, self.p, False)
-        if not out.converged:
-            raise SolverFailure(f"could not equilibrate at {self.where()}: {out.reason}")
+    @property
+    def _ramp_step_time(self) -> float:
+        """µs, the time of one ramp step under inertia: that of one sliding base step."""
+        return self.base_step(self.cfg.loading.steps_per_pass) / self.velocity
+
+    def _settle(self, progress=None):
+        """After a ramp that fell back on inertia: hold p̄, one ramp step's time at a
+        time (up to ``SETTLE_STEPS``), until a quasi-static solve from the state holds
+        it; then the bodies are at rest and the inertia is off."""
+        for _ in range(SETTLE_STEPS):
+            self.set_dynamic(None)
+            self._prev = None  # the only predictor at a held load: the state itself
+            out = self.advance(self.U, self.p, False)
+            if out.converged:
+                self.v, self.a = np.zeros_like(self.v), np.zeros_like(self.a)
+                self._prev = None
+                return
+            self.set_dynamic(self.cfg.dynamics.fallback_density)
+            self._load_to(self.U, self.p, sliding=False, progress=progress)
+        raise SolverFailure(f"the pressure ramp reached p̄ with inertia regularization, but its state "
+                            f"did not settle: after {SETTLE_STEPS} ramp steps' time at {self.where()} "
+                            f"a quasi-static solve still fails: {out.reason}{self._compression_clause()}")
 
     def _load_to(self, U, p, sliding, progress=None):
         """Reach (U, p) from the current state, cutting the increment when a step fails
-        (``progress``: as in :meth:`ramp`)."""
+        (``progress``: as in :meth:`ramp`). Under inertia (the ramp's fallback) each
+        increment takes its fraction of a ramp step's time; a quasi-static ramp step cut
+        below ``solver.min_step`` falls back on inertia where ``dynamics.fallback`` is on."""
         U0, p0 = self.U, self.p
         frac, dfrac = 0.0, 1.0
         self.model.contact.jumps.clear()
+        dyn = self.cfg.dynamics
         min_frac = self.cfg.solver.min_step
+        passed = 0  # dynamic steps passed in this ramp step
         while frac < 1.0 - 1e-12:
             dfrac = min(dfrac, 1.0 - frac)
             f = frac + dfrac
-            out = self.advance(U0 + f * (U - U0), p0 + f * (p - p0), sliding)
+            # (a quasi-static increment is the call it always was)
+            timed = {"dt": dfrac * self._ramp_step_time} if self.dynamic else {}
+            out = self.advance(U0 + f * (U - U0), p0 + f * (p - p0), sliding, **timed)
             if out.converged:
                 frac = f
-                dfrac *= 2.0
+                if self._may_grow():
+                    dfrac *= 2.0
+                passed += self.dynamic
+                if passed > self.crawl_steps_dynamic and frac < 1.0 - 1e-12:
+                    raise SolverFailure(f"stalled with inertia regularization in the pressure ramp at "
+                                        f"{self.where()}: {self.crawl_steps_dynamic} converged steps did not "
+                                        f"pass one ramp step{self._compression_clause()}")
             else:
                 dfrac *= 0.5
-                if dfrac < min_frac:
-                    raise SolverFailure(f"step cut below the minimum at {self.where()}: {out.reason}"
+                if dfrac < (dyn.min_step if self.dynamic else min_frac):
+                    if not sliding and dyn.fallback and not self.dynamic:
+                        # on with inertia from the last converged state, at rest
+                        self.set_dynamic(dyn.fallback_density)
+                        self.fallbacks += 1
+                        self.v, self.a = np.zeros_like(self.v), np.zeros_like(self.a)
+                        dfrac = RESTART_STEPS * min_frac
+                        continue
+                    how = " with inertia regularization" if self.dynamic else ""
+                    raise SolverFailure(f"step cut below the minimum{how} at {self.where()}: {out.reason}"
                                         f"{self._compression_clause()}{self._jump_clause()}")
             if progress is not None:
                 progress(self.p, min(dfrac, 1.0))
