@@ -203,7 +203,7 @@ def test_fallback_passes_a_quasi_static_failure_and_marks_its_steps(monkeypatch,
     assert summary_dict(r)["regularized_steps"] == reg.sum()
 
 
-def test_the_ramp_falls_back_on_inertia_where_it_cannot_pass_a_pressure(monkeypatch, track_dynamic):
+def test_the_ramp_falls_back_on_inertia_where_it_cannot_pass_a_pressure(monkeypatch, track_dynamic, capsys):
     """Every quasi-static solve at 0.1 < p < 0.5 MPa fails (as NaN): the force-controlled
     ramp cannot pass 0.1 MPa even with its cut-back, and stops there with the fallback
     off. With it on, the ramp goes on with inertia from its last converged state, to p̄,
@@ -225,8 +225,10 @@ def test_the_ramp_falls_back_on_inertia_where_it_cannot_pass_a_pressure(monkeypa
     assert stopped.status.startswith("step cut below the minimum at U = 0 µm") and "NaN" in stopped.status
     assert 0.09 < stopped["pressure"][-1] <= 0.1  # the partial ramp is kept, up to the wall
 
-    r = simulate(cfg)
+    r = simulate(cfg, progress=True)
     assert r.converged, r.status
+    bar = [ln for ln in capsys.readouterr().err.replace("\r", "\n").splitlines() if "pressure ramp" in ln]
+    assert any("inertia" in ln for ln in bar) and not any("inertia" in ln for ln in bar[:3])  # it says so
     ramp, reg = ~r.sliding, r["regularized"].astype(bool)
     p = r["pressure"]
     assert reg[ramp].any() and not reg[r.sliding].any()

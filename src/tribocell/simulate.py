@@ -70,7 +70,8 @@ def simulate(config: Config | None = None, progress: bool = False, threads: int 
                 stepper.approach()
                 if progress:
                     ramp_bar = _RampBar(cfg.loading.pressure)
-                stepper.ramp(cfg.loading.ramp_steps, progress=ramp_bar.show if ramp_bar is not None else None)
+                stepper.ramp(cfg.loading.ramp_steps, progress=None if ramp_bar is None else
+                             lambda p, cut: ramp_bar.show(p, cut, stepper.dynamic))
                 if ramp_bar is not None:
                     ramp_bar.close()
                 if cfg.loading.top == "traction":
@@ -159,7 +160,8 @@ def simulate(config: Config | None = None, progress: bool = False, threads: int 
 
 class _RampBar:
     """A bar over the pressure ramp: the pressure reached (MPa) and, while the ramp cuts
-    back, the size of its increment as a fraction of a ramp step."""
+    back, the size of its increment as a fraction of a ramp step; ", inertia" while the
+    ramp is in its inertia fallback."""
 
     def __init__(self, pressure: float):
         from tqdm.auto import tqdm
@@ -167,9 +169,9 @@ class _RampBar:
         self.bar = tqdm(total=float(pressure), unit="MPa", desc="pressure ramp",
                         bar_format="{l_bar}{bar}| {n:.3g}/{total:g} MPa [{elapsed}{postfix}]")
 
-    def show(self, p: float, cut: float):
+    def show(self, p: float, cut: float, inertia: bool = False):
         self.bar.n = min(float(p), self.bar.total)
-        self.bar.set_postfix_str(f"increment {cut:.2g} step", refresh=False)
+        self.bar.set_postfix_str(f"increment {cut:.2g} step" + (", inertia" if inertia else ""), refresh=False)
         self.bar.refresh()
 
     def close(self):

@@ -689,7 +689,7 @@ class Stepper:
         #: None where it was not estimated (quasi-static, or dynamics.error_tol = 0: off)
         self.time_error: float | None = None
         self._damping = 0.0  # c of eq. 7.6b, 1/µs
-        self.fallbacks = 0  # how often the quasi-static slide fell back to inertia
+        self.fallbacks = 0  # how often the quasi-static ramp or slide fell back to inertia
         self._ssn = None
         self.crawl_steps = 40  # converged steps that must advance at least one base step
         #: the same in dynamic steps, which must resolve a snap: ~100 steps within a tenth
