@@ -242,6 +242,31 @@ def test_the_ramp_falls_back_on_inertia_where_it_cannot_pass_a_pressure(monkeypa
     assert summarize(r)["afc"] == pytest.approx(cfg.interface.mu, rel=1e-6)
 
 
+def test_a_ramp_state_that_does_not_settle_stops_the_run_with_its_reason(monkeypatch, track_dynamic):
+    """Every quasi-static solve above 0.1 MPa fails: the ramp reaches p̄ with inertia, but
+    no quasi-static solve holds its state there, so after SETTLE_STEPS ramp steps' time
+    held at p̄ the run stops, saying so, with the ramp's steps kept (the held ones too)."""
+    cfg = cell(FLAT, loading__ramp_steps=4)
+    evaluate = Model.evaluate
+
+    def bad(self, q, U, p, cs, want_matrix=True):
+        ev = evaluate(self, q, U, p, cs, want_matrix)
+        if p > 0.1 and not _dynamic_now[0]:
+            ev.R[0] = np.nan
+        return ev
+
+    monkeypatch.setattr(Model, "evaluate", bad)
+    r = simulate(cfg)
+    assert not r.converged and not r.sliding.any()
+    assert r.status.startswith("the pressure ramp reached p̄ with inertia regularization, but its state did not "
+                               f"settle: after {solver_mod.SETTLE_STEPS} ramp steps' time at U = 0 µm"), r.status
+    assert "NaN" in r.status
+    p, reg = r["pressure"], r["regularized"].astype(bool)
+    held = reg & np.isclose(p, cfg.loading.pressure, rtol=1e-12, atol=0)
+    assert held.sum() >= solver_mod.SETTLE_STEPS  # the held steps are kept, as dynamic ones
+    assert reg[np.flatnonzero(p > 0.1)].all()  # nothing above the wall was solved quasi-statically
+
+
 def test_tiny_density_reproduces_the_quasi_static_signal():
     base = cell(GENTLE, master__texture__rms=0.15,
                 master__particle={"mr": 8.0, "shift": 2.7, "vf": 0.25})
