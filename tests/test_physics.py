@@ -30,6 +30,17 @@ def test_flat_on_flat_gives_mfc_equal_mu(projection):
     assert np.allclose(mfc, 0.2, atol=1e-8)
 
 
+def test_a_traction_top_slides_from_its_re_equilibrated_ramp_and_gives_mfc_equal_mu():
+    """``loading.top = "traction"``: the ramp runs with the rigid plate, then the model
+    switches to the traction top and re-solves the load (``Stepper.equilibrate``) before
+    it slides; flat on flat that is still MFC = μ."""
+    r = simulate(cell(FLAT, **{"interface.mu": 0.2, "loading.top": "traction"}))
+    assert r.converged, r.status
+    mfc = r.steps["mfc"][_steady(r)]
+    assert len(mfc) >= 3
+    assert np.allclose(mfc, 0.2, atol=1e-8)
+
+
 @pytest.mark.parametrize("projection", ["vertical", "normal"])
 def test_frictionless_unilateral_gives_zero_mfc(projection):
     # 7 steps per pass: the slide is not a multiple of the element size, so this is

@@ -1142,6 +1142,12 @@ class Stepper:
         if self.dynamic:
             self._settle(progress)
 
+    def equilibrate(self):
+        """Re-solve the current load (after a change of model)."""
+        out = self.advance(self.U, self.p, False)
+        if not out.converged:
+            raise SolverFailure(f"could not equilibrate at {self.where()}: {out.reason}")
+
     @property
     def _ramp_step_time(self) -> float:
         """µs, the time of one ramp step under inertia: that of one sliding base step."""
