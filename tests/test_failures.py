@@ -158,7 +158,7 @@ def test_a_collapsing_near_void_says_so():
     p̄ = 2 MPa = 3.2 G_m: the cavity closes, its walls fold, and the ramp stops. The
     message says that the last converged state is near inversion in the particle, while
     the matrix around it stays far from inversion. (Quasi-statically: the ramp's
-    inertia fallback carries this cell past the fold, test_the_ramp_falls_back_…)"""
+    inertia fallback carries this cell past the fold: test_ramp_fallback.py)"""
     r = simulate(cell(GENTLE, **{"master.particle.vf": 0.25, "master.particle.shift": 2.5,
                                  "master.particle.mr": 1e-4, "interface.mu": 0.0,
                                  "loading.pressure": 2.0, "slave.shear_modulus": 0.5,
@@ -179,34 +179,6 @@ def test_a_collapsing_near_void_says_so():
         r"outline of particle 0 encloses (\S+) of its area, and two of its points a quarter turn apart "
         r"are (\S+) µm apart \(its diameter: (\S+) µm\)", r.status).groups())
     assert 0 < area < 1 and 0 < gap < diameter / np.sqrt(2)  # closer than in the reference circle
-
-
-def test_the_ramp_of_a_collapsing_near_void_passes_with_inertia_and_settles():
-    """The cell above: quasi-statically its ramp stops where the near-void's ligament
-    snaps into the cavity. With the fallback the ramp goes on dynamically from exactly
-    that state, reaches p̄, and ends in a state that a quasi-static solve holds: the
-    slide starts from an equilibrium at rest."""
-    over = {"master.particle.vf": 0.25, "master.particle.shift": 2.5, "master.particle.mr": 1e-4,
-            "interface.mu": 0.0, "loading.pressure": 2.0, "slave.shear_modulus": 0.5}
-    stops = []
-    for fallback in (False, True):
-        cfg = cell(GENTLE, **over, dynamics__fallback=fallback).resolve()
-        st = solver_mod.Stepper(Model(cfg), cfg)
-        st.approach()
-        try:
-            st.ramp(cfg.loading.ramp_steps)
-        except solver_mod.SolverFailure as err:
-            stops.append((st.p, str(err)))
-    assert len(stops) == 1 and "near inversion" in stops[0][1]  # only the quasi-static ramp stops
-    p_stop = stops[0][0]
-    assert p_stop < 1.0
-    p, reg = np.array(st.history["pressure"]), np.array(st.history["regularized"])
-    first = np.flatnonzero(reg)[0]
-    assert p[first - 1] == pytest.approx(p_stop, rel=1e-12)  # on from the last converged state
-    assert st.p == pytest.approx(2.0, rel=1e-12) and not reg[-1]  # at p̄, settled quasi-statically
-    assert not st.dynamic and not st.v.any() and not st.a.any()  # at rest
-    out = st.advance(st.U, st.p, False)  # an equilibrium: held at once
-    assert out.converged and out.iterations <= 1
 
 
 def test_fallback_passes_a_quasi_static_failure_and_marks_its_steps(monkeypatch, track_dynamic):
