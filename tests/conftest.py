@@ -26,6 +26,17 @@ GENTLE = {
     "loading.ramp_steps": 4,
 }
 
+#: on the gentle cell, the near-void particle under p̄ = 2 MPa = 3.2 G_m without friction,
+#: whose cavity the ramp closes (the hard-regime corner μ 0, MR 1e-4, p̄ 2, G_s 0.5)
+NEAR_VOID = {
+    "master.particle.vf": 0.25,
+    "master.particle.shift": 2.5,
+    "master.particle.mr": 1e-4,
+    "interface.mu": 0.0,
+    "loading.pressure": 2.0,
+    "slave.shear_modulus": 0.5,
+}
+
 #: flat on flat, tiny mesh
 FLAT = {
     "slave.texture.rms": 0.0,

@@ -4,7 +4,7 @@ import re
 
 import numpy as np
 import pytest
-from conftest import FLAT, GENTLE, cell
+from conftest import FLAT, GENTLE, NEAR_VOID, cell
 
 from tribocell import solver as solver_mod
 from tribocell.model import Model
@@ -159,10 +159,7 @@ def test_a_collapsing_near_void_says_so():
     message says that the last converged state is near inversion in the particle, while
     the matrix around it stays far from inversion. (Quasi-statically: the ramp's
     inertia fallback carries this cell past the fold: test_ramp_fallback.py)"""
-    r = simulate(cell(GENTLE, **{"master.particle.vf": 0.25, "master.particle.shift": 2.5,
-                                 "master.particle.mr": 1e-4, "interface.mu": 0.0,
-                                 "loading.pressure": 2.0, "slave.shear_modulus": 0.5,
-                                 "dynamics.fallback": False}))
+    r = simulate(cell(GENTLE, **NEAR_VOID, **{"dynamics.fallback": False}))
     assert not r.converged
     assert "near inversion" in r.status and "in a particle of the master" in r.status, r.status
     assert "closing cavity" in r.status and "folds" in r.status

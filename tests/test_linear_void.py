@@ -10,7 +10,7 @@ import re
 
 import numpy as np
 import pytest
-from conftest import GENTLE, cell, model_fd_tangent
+from conftest import GENTLE, NEAR_VOID, cell, model_fd_tangent
 
 from tribocell.config import Config, ConfigError
 from tribocell.materials import MODELS, linear_stress_tangent, stress
@@ -160,9 +160,7 @@ def test_a_linear_void_closes_further_and_says_where_its_walls_cross():
     hyperelastic cavity folds and stops the ramp; the linear one has no such stop, so the
     ramp gets further, until its walls pass through each other (det F < 0 in the void,
     which no wall contact resists without the barrier), and the message says so."""
-    over = {"master.particle.vf": 0.25, "master.particle.shift": 2.5, "master.particle.mr": 1e-4,
-            "interface.mu": 0.0, "loading.pressure": 2.0, "slave.shear_modulus": 0.5,
-            "dynamics.fallback": False}  # how far each gets quasi-statically
+    over = {**NEAR_VOID, "dynamics.fallback": False}  # how far each gets quasi-statically
     hyper = simulate(cell(GENTLE, **over))
     lin = simulate(cell(GENTLE, **over, solver__linear_void=1e-3))
     assert not hyper.converged and not lin.converged

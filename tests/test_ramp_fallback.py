@@ -4,22 +4,20 @@ of its own: its ramp is some 100 s of dynamic steps, which the test distribution
 
 import numpy as np
 import pytest
-from conftest import GENTLE, cell
+from conftest import GENTLE, NEAR_VOID, cell
 
 from tribocell import solver as solver_mod
 from tribocell.model import Model
 
 
 def test_the_ramp_of_a_collapsing_near_void_passes_with_inertia_and_settles():
-    """The cell above: quasi-statically its ramp stops where the near-void's ligament
-    snaps into the cavity. With the fallback the ramp goes on dynamically from exactly
+    """The near-void cell of test_failures.test_a_collapsing_near_void_says_so:
+    quasi-statically its ramp stops where the near-void's ligament snaps into the cavity. With the fallback the ramp goes on dynamically from exactly
     that state, reaches p̄, and ends in a state that a quasi-static solve holds: the
     slide starts from an equilibrium at rest."""
-    over = {"master.particle.vf": 0.25, "master.particle.shift": 2.5, "master.particle.mr": 1e-4,
-            "interface.mu": 0.0, "loading.pressure": 2.0, "slave.shear_modulus": 0.5}
     stops = []
     for fallback in (False, True):
-        cfg = cell(GENTLE, **over, dynamics__fallback=fallback).resolve()
+        cfg = cell(GENTLE, **NEAR_VOID, dynamics__fallback=fallback).resolve()
         st = solver_mod.Stepper(Model(cfg), cfg)
         st.approach()
         try:

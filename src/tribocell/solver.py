@@ -1163,7 +1163,6 @@ class Stepper:
             out = self.advance(self.U, self.p, False)
             if out.converged:
                 self.v, self.a = np.zeros_like(self.v), np.zeros_like(self.a)
-                self._prev = None
                 return
             self.set_dynamic(self.cfg.dynamics.fallback_density)
             self._load_to(self.U, self.p, sliding=False, progress=progress)
